@@ -1,0 +1,50 @@
+"""Episode-seed ranges: training, evaluation and demonstration seeds never overlap.
+
+A policy is judged on layouts (MiniGrid) or initial states (MuJoCo) it was not trained
+on and that the expert did not demonstrate, by construction: each use draws from its own
+disjoint range of 32-bit seeds.
+"""
+
+from __future__ import annotations
+
+TRAIN_BASE = 0
+EVAL_BASE = 1_000_000_000
+DEMO_BASE = 2_000_000_000
+RANGE = 1_000_000_000
+_PER_RUN = 100_000  # seeds reserved for each run / demo set
+
+
+def _check(kind: str, index: int) -> None:
+    if index < 0 or index >= RANGE:
+        raise ValueError(f"{kind} seed index {index} is outside [0, {RANGE})")
+
+
+def train_seed(run_seed: int, index: int = 0) -> int:
+    """Seed of the ``index``-th training episode stream of run ``run_seed``."""
+    _check("train", run_seed * _PER_RUN + index)
+    return TRAIN_BASE + run_seed * _PER_RUN + index
+
+
+def eval_seeds(episodes: int, start: int = 0) -> list[int]:
+    """The held-out evaluation seeds ``start .. start+episodes-1`` of the evaluation range."""
+    _check("eval", start + episodes - 1)
+    return [EVAL_BASE + start + i for i in range(episodes)]
+
+
+def demo_seeds(episodes: int, seed: int = 0) -> list[int]:
+    """Seeds of the ``episodes`` demonstration episodes of demonstration set ``seed``."""
+    if episodes > _PER_RUN:
+        raise ValueError(f"at most {_PER_RUN} demonstration episodes per set")
+    _check("demo", seed * _PER_RUN + episodes - 1)
+    return [DEMO_BASE + seed * _PER_RUN + i for i in range(episodes)]
+
+
+def kind_of(seed: int) -> str:
+    """``"train"``, ``"eval"`` or ``"demo"``: which range an episode seed belongs to."""
+    if TRAIN_BASE <= seed < TRAIN_BASE + RANGE:
+        return "train"
+    if EVAL_BASE <= seed < EVAL_BASE + RANGE:
+        return "eval"
+    if DEMO_BASE <= seed < DEMO_BASE + RANGE:
+        return "demo"
+    return "other"
