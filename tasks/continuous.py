@@ -26,11 +26,50 @@ def goal_reached(outcome: EpisodeOutcome) -> bool:
     return bool(float(flag) > 0.5)
 
 
+class FlatGoalEnv(gym.Env):
+    """A goal-conditioned env seen as an ordinary one with a flat Box observation.
+
+    The observation is ``concat(achieved_goal, desired_goal, observation)``. The env no
+    longer offers ``compute_reward`` (its observation is not the goal-env dict any more, so
+    tools such as SB3's checker and HER must not treat it as one); every other attribute of
+    the goal env (``maze``, ``data``, ``model``, ...) reads through, so experts can see the
+    true state via ``env.unwrapped``.
+    """
+
+    def __init__(self, goal_env: gym.Env):
+        self.goal_env = goal_env
+        self._flat = gym.wrappers.FlattenObservation(goal_env)
+        self.observation_space = self._flat.observation_space
+        self.action_space = goal_env.action_space
+        self.metadata = goal_env.metadata
+        self.render_mode = goal_env.render_mode
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        return self._flat.reset(seed=seed, options=options)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self._flat.step(action)
+        # gymnasium-robotics returns numpy scalars; Gymnasium's contract is a Python float.
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    def render(self):
+        return self.goal_env.render()
+
+    def close(self):
+        self._flat.close()
+
+    def __getattr__(self, name: str):
+        if name in ("goal_env", "_flat", "compute_reward") or name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self.goal_env.unwrapped, name)
+
+
 def _robotics(env_id: str, **kwargs: Any) -> gym.Env:
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
-    return gym.wrappers.FlattenObservation(gym.make(env_id, **kwargs))
+    return FlatGoalEnv(gym.make(env_id, **kwargs))
 
 
 def make_inverted_pendulum(**kwargs: Any) -> gym.Env:

@@ -128,9 +128,10 @@ def spec(task_id: str | TaskSpec) -> TaskSpec:
     if task_id in _REGISTRY:
         return _REGISTRY[task_id]
     # Accept the short form "DoorKey-6x6" for "PAGAR/DoorKey-6x6-v0".
-    for candidate in (f"PAGAR/{task_id}-v0", f"PAGAR/{task_id}"):
-        if candidate in _REGISTRY:
-            return _REGISTRY[candidate]
+    lowered = {k.lower(): v for k, v in _REGISTRY.items()}
+    for candidate in (task_id, f"PAGAR/{task_id}-v0", f"PAGAR/{task_id}"):
+        if candidate.lower() in lowered:
+            return lowered[candidate.lower()]
     close = difflib.get_close_matches(task_id, list(_REGISTRY), n=3, cutoff=0.4)
     hint = f"; did you mean {', '.join(close)}?" if close else ""
     raise UnknownTaskError(f"unknown task {task_id!r}{hint} (`pagar-bench tasks` lists the suite)")

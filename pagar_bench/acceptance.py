@@ -1,0 +1,149 @@
+"""Acceptance evaluation (Definition 1 of the paper): is a policy in the task's Pi_acc?
+
+A policy is acceptable for a task when its success rate on held-out episodes is at
+least the task's threshold ``p``. Held-out means evaluation seeds
+(:func:`pagar_bench.tasks.eval_seeds`), which by construction never coincide with
+training or demonstration seeds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from pagar_bench.errors import PagarBenchError
+from pagar_bench.policy import as_action_fn
+from pagar_bench.tasks import eval_seeds, spec
+from pagar_bench.tasks.seeds import kind_of
+from pagar_bench.tasks.spec import TaskSpec
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (95% by default)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass
+class EvaluationResult:
+    """The outcome of :func:`evaluate`.
+
+    ``acceptable`` applies Definition 1 to the point estimate (success rate >= threshold);
+    ``ci_low``/``ci_high`` is the Wilson 95% interval of the success rate, so
+    ``ci_low >= threshold`` is the confident version of the verdict.
+    """
+
+    task: str
+    episodes: int
+    successes: int
+    success_rate: float
+    ci_low: float
+    ci_high: float
+    mean_return: float
+    std_return: float
+    mean_length: float
+    threshold: float
+    acceptable: bool
+    seeds: list[int] = field(repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def __str__(self) -> str:
+        verdict = "acceptable" if self.acceptable else "not acceptable"
+        return (f"{self.task}: success {self.success_rate:.3f} [{self.ci_low:.3f}, {self.ci_high:.3f}] "
+                f"over {self.episodes} held-out episodes, return {self.mean_return:.2f} "
+                f"-> {verdict} (p = {self.threshold})")
+
+
+def _with_success_info(env: gym.Env, task: TaskSpec) -> gym.Env:
+    """``env`` itself if it already reports ``is_success``, else wrapped so it does."""
+    from pagar_bench.wrappers.success import SuccessInfo
+
+    inner = env
+    while isinstance(inner, gym.Wrapper):
+        if isinstance(inner, SuccessInfo):
+            return env
+        inner = inner.env
+    return SuccessInfo(env, task.success)
+
+
+def evaluate(
+    policy: Any,
+    task: str | TaskSpec,
+    episodes: int = 100,
+    seeds: Sequence[int] | None = None,
+    *,
+    deterministic: bool = True,
+    env: gym.Env | None = None,
+    start: int = 0,
+) -> EvaluationResult:
+    """Success rate, its confidence interval, mean return, and the acceptance verdict.
+
+    Args:
+        policy: an SB3 model, a callable ``obs -> action``, ``"expert"`` or ``"random"``.
+        task: a task id or spec.
+        episodes: number of held-out episodes (ignored when ``seeds`` is given).
+        seeds: explicit held-out seeds; each must lie in the evaluation range.
+        deterministic: SB3 ``predict(deterministic=...)``.
+        env: an env of the task to use instead of a fresh one (e.g. a transfer target).
+        start: offset into the evaluation range (to draw a different held-out set).
+    """
+    task = spec(task)
+    if seeds is None:
+        if episodes <= 0:
+            raise PagarBenchError(f"episodes must be positive, got {episodes}")
+        seeds = eval_seeds(episodes, start)
+    else:
+        seeds = [int(s) for s in seeds]
+        leaked = [s for s in seeds if kind_of(s) != "eval"]
+        if leaked:
+            raise PagarBenchError(
+                f"evaluation seeds must be held out, but {leaked[:3]} are not in the evaluation range; "
+                "use pagar_bench.tasks.eval_seeds(n)"
+            )
+    own_env = env is None
+    env = task.make() if own_env else _with_success_info(env, task)
+    act = as_action_fn(policy, env, task, deterministic=deterministic, rng=np.random.default_rng(seeds[0]))
+    returns, lengths, successes = [], [], 0
+    try:
+        for s in seeds:
+            obs, _ = env.reset(seed=s)
+            total, steps, done, info = 0.0, 0, False, {}
+            while not done:
+                obs, reward, terminated, truncated, info = env.step(act(obs))
+                total += float(reward)
+                steps += 1
+                done = terminated or truncated
+            successes += bool(info.get("is_success", False))
+            returns.append(total)
+            lengths.append(steps)
+    finally:
+        if own_env:
+            env.close()
+    n = len(seeds)
+    rate = successes / n
+    lo, hi = wilson_interval(successes, n)
+    return EvaluationResult(
+        task=task.id,
+        episodes=n,
+        successes=successes,
+        success_rate=rate,
+        ci_low=lo,
+        ci_high=hi,
+        mean_return=float(np.mean(returns)),
+        std_return=float(np.std(returns)),
+        mean_length=float(np.mean(lengths)),
+        threshold=task.acceptance,
+        acceptable=rate >= task.acceptance,
+        seeds=list(seeds),
+    )

@@ -1,0 +1,425 @@
+"""Expert demonstrations: the trajectory type, its file format, recording and the cache.
+
+A trajectory keeps observations (including the final one), actions, rewards, and the
+episode's ``terminated`` and ``truncated`` flags separately (soft-Bellman learners must
+not treat a time-out as a terminal state), plus the episode seed.
+
+File format: one ``.npz`` loaded with ``allow_pickle=False`` holding the concatenated
+arrays and a JSON header (task id, space descriptions, expert, quality, versions)
+stored as UTF-8 bytes. Nothing is ever pickled or unpickled.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from pagar_bench import spaces as space_desc
+from pagar_bench.errors import CorruptFileError, PagarBenchError, UntrustedFileError
+from pagar_bench.policy import add_noise, as_action_fn
+from pagar_bench.tasks import demo_seeds, spec
+from pagar_bench.tasks.spec import TaskSpec
+
+FORMAT = "pagar-bench-demos"
+FORMAT_VERSION = 1
+QUALITIES = ("optimal", "noisy")
+# epsilon of "noisy" demonstrations: random-action probability (discrete actions) or
+# Gaussian std as a fraction of the half range (continuous actions)
+NOISY_EPSILON = {"discrete": 0.2, "continuous": 0.1}
+_MAX_HEADER_BYTES = 1 << 20
+_KEYS = ("header", "observations", "actions", "rewards", "lengths", "terminated", "truncated", "seeds", "success")
+
+
+@dataclass
+class Trajectory:
+    """One episode.
+
+    Attributes:
+        observations: ``(T + 1, *obs_shape)``: every observation, the final one included.
+        actions: ``(T, *act_shape)``.
+        rewards: ``(T,)`` the env's own rewards.
+        terminated: the episode ended in a terminal state.
+        truncated: the episode was cut by a time limit.
+        seed: the episode's reset seed (``None`` if unknown).
+        success: the task's verdict on the episode (``None`` if unknown).
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminated: bool
+    truncated: bool
+    seed: int | None = None
+    success: bool | None = None
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def episode_return(self) -> float:
+        return float(np.sum(self.rewards))
+
+
+@dataclass
+class Transitions:
+    """Flat (s, a, s', terminated) arrays over all steps of a set of trajectories.
+
+    ``terminated[i]`` is true only on the last step of an episode that really terminated;
+    ``episode_end[i]`` marks the last step of every episode (terminated or truncated).
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    next_observations: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    episode_end: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+class Demonstrations(Sequence[Trajectory]):
+    """A set of trajectories on one task, with the header that says where they came from."""
+
+    def __init__(self, trajectories: list[Trajectory], header: dict[str, Any]):
+        if not trajectories:
+            raise PagarBenchError("a demonstration set needs at least one trajectory")
+        self.trajectories = list(trajectories)
+        self.header = dict(header)
+
+    def __len__(self) -> int:
+        return len(self.trajectories)
+
+    def __getitem__(self, i):  # type: ignore[override]
+        return self.trajectories[i]
+
+    def __iter__(self) -> Iterator[Trajectory]:
+        return iter(self.trajectories)
+
+    def __repr__(self) -> str:
+        return (f"Demonstrations(task={self.task_id!r}, episodes={len(self)}, "
+                f"steps={self.num_steps}, quality={self.header.get('quality')!r})")
+
+    @property
+    def task_id(self) -> str:
+        return self.header.get("task", "unknown")
+
+    @property
+    def num_steps(self) -> int:
+        return sum(len(t) for t in self.trajectories)
+
+    @property
+    def mean_return(self) -> float:
+        return float(np.mean([t.episode_return for t in self.trajectories]))
+
+    @property
+    def success_rate(self) -> float | None:
+        flags = [t.success for t in self.trajectories if t.success is not None]
+        return float(np.mean(flags)) if flags else None
+
+    def transitions(self) -> Transitions:
+        """All steps as flat (s, a, s', terminated) arrays, for the learners."""
+        obs, nxt, acts, rews, term, end = [], [], [], [], [], []
+        for t in self.trajectories:
+            n = len(t)
+            obs.append(t.observations[:-1])
+            nxt.append(t.observations[1:])
+            acts.append(t.actions)
+            rews.append(t.rewards)
+            last = np.zeros(n, dtype=bool)
+            last[-1] = True
+            end.append(last)
+            term.append(last & t.terminated)
+        return Transitions(
+            observations=np.concatenate(obs),
+            actions=np.concatenate(acts),
+            next_observations=np.concatenate(nxt),
+            rewards=np.concatenate(rews).astype(np.float32),
+            terminated=np.concatenate(term),
+            episode_end=np.concatenate(end),
+        )
+
+    def check_spaces(self, env: gym.Env) -> None:
+        """Raise :class:`SpaceMismatchError` unless ``env``'s spaces are the demonstrations'."""
+        space_desc.check_matches(self.header["observation_space"], env.observation_space,
+                                 f"demonstrations of {self.task_id}: observation space vs env")
+        space_desc.check_matches(self.header["action_space"], env.action_space,
+                                 f"demonstrations of {self.task_id}: action space vs env")
+
+    # -- file format ---------------------------------------------------------------------
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the set to ``path`` (``.npz`` is appended if missing), atomically."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_name(path.name + ".npz")
+        ts = self.trajectories
+        arrays = {
+            "header": np.frombuffer(json.dumps(self.header, sort_keys=True).encode(), dtype=np.uint8),
+            "observations": np.concatenate([t.observations for t in ts]),
+            "actions": np.concatenate([t.actions for t in ts]),
+            "rewards": np.concatenate([t.rewards for t in ts]).astype(np.float32),
+            "lengths": np.array([len(t) for t in ts], dtype=np.int64),
+            "terminated": np.array([t.terminated for t in ts], dtype=bool),
+            "truncated": np.array([t.truncated for t in ts], dtype=bool),
+            "seeds": np.array([-1 if t.seed is None else t.seed for t in ts], dtype=np.int64),
+            "success": np.array([-1 if t.success is None else int(t.success) for t in ts], dtype=np.int8),
+        }
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez_compressed(f, **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, task: str | TaskSpec | gym.Env | None = None) -> "Demonstrations":
+        """Read a demonstration file; with ``task``, also check its spaces against the task's env.
+
+        Raises :class:`UntrustedFileError` for pickles (never unpickled),
+        :class:`CorruptFileError` for truncated, malformed or non-finite files, and
+        :class:`SpaceMismatchError` when the spaces do not fit ``task``.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise PagarBenchError(f"no demonstration file at {path}: make one with `pagar-bench demos TASK --out {path}`")
+        with open(path, "rb") as f:
+            magic = f.read(4)
+        if magic[:1] == b"\x80":
+            raise UntrustedFileError(f"{path} is a pickle; pickled files are never loaded: "
+                                     "convert it with pagar_bench.demos.record or Demonstrations.save")
+        if magic != b"PK\x03\x04":
+            raise CorruptFileError(f"{path} is not a pagar-bench demonstration file (.npz); "
+                                   "re-create it with `pagar-bench demos`")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                missing = [k for k in _KEYS if k not in data.files]
+                if missing:
+                    raise CorruptFileError(
+                        f"{path} is not a pagar-bench demonstration file (missing {', '.join(missing)}); "
+                        "SB3 and torch archives are refused: re-create it with `pagar-bench demos`"
+                    )
+                arrays = {k: data[k] for k in _KEYS}
+        except PagarBenchError:
+            raise
+        except ValueError as e:
+            if "pickle" in str(e).lower() or "object" in str(e).lower():
+                raise UntrustedFileError(f"{path} holds object arrays (pickled data); refused, never unpickled") from None
+            raise CorruptFileError(f"{path} is corrupt ({e}); re-create it with `pagar-bench demos`") from None
+        except (OSError, EOFError, zipfile.BadZipFile, KeyError) as e:
+            raise CorruptFileError(f"{path} is truncated or corrupt ({type(e).__name__}: {e}); "
+                                   "re-create it with `pagar-bench demos`") from None
+        demos = cls._from_arrays(arrays, path)
+        if task is not None:
+            env = task if isinstance(task, gym.Env) else spec(task).make()
+            try:
+                demos.check_spaces(env)
+            finally:
+                if not isinstance(task, gym.Env):
+                    env.close()
+        return demos
+
+    @classmethod
+    def _from_arrays(cls, a: dict[str, np.ndarray], path: Path) -> "Demonstrations":
+        def bad(why: str) -> CorruptFileError:
+            return CorruptFileError(f"{path}: {why}; re-create it with `pagar-bench demos`")
+
+        raw = a["header"]
+        if raw.dtype != np.uint8 or raw.ndim != 1 or raw.size > _MAX_HEADER_BYTES:
+            raise bad("malformed header")
+        try:
+            header = json.loads(raw.tobytes().decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise bad("header is not valid JSON") from None
+        if not isinstance(header, dict) or header.get("format") != FORMAT:
+            raise bad("not a pagar-bench demonstration file (wrong format tag)")
+        if header.get("format_version") != FORMAT_VERSION:
+            raise bad(f"format version {header.get('format_version')!r}, expected {FORMAT_VERSION}")
+        for key in ("observation_space", "action_space"):
+            if not isinstance(header.get(key), dict):
+                raise bad(f"header lacks {key}")
+        lengths = a["lengths"]
+        n = len(lengths)
+        if lengths.ndim != 1 or n == 0 or lengths.dtype.kind not in "iu" or np.any(lengths <= 0):
+            raise bad("episode lengths are malformed")
+        steps = int(lengths.sum())
+        obs, acts, rews = a["observations"], a["actions"], a["rewards"]
+        if len(obs) != steps + n or len(acts) != steps or rews.shape != (steps,):
+            raise bad(f"array sizes disagree with the {n} episode lengths (file truncated?)")
+        for name in ("terminated", "truncated", "seeds", "success"):
+            if a[name].shape != (n,):
+                raise bad(f"'{name}' has shape {a[name].shape}, expected ({n},)")
+        for name, arr in (("observations", obs), ("actions", acts), ("rewards", rews)):
+            if arr.dtype.kind not in "biuf":
+                raise bad(f"'{name}' has non-numeric dtype {arr.dtype}")
+            if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+                raise bad(f"'{name}' holds NaN or inf")
+        obs_desc = header["observation_space"]
+        if obs_desc.get("type") == "Box" and tuple(obs.shape[1:]) != tuple(obs_desc.get("shape", ())):
+            raise bad(f"observations have shape {obs.shape[1:]}, the header says {obs_desc.get('shape')}")
+        trajectories = []
+        o_start = a_start = 0
+        for i, length in enumerate(lengths.tolist()):
+            seed = int(a["seeds"][i])
+            success = int(a["success"][i])
+            trajectories.append(Trajectory(
+                observations=obs[o_start:o_start + length + 1],
+                actions=acts[a_start:a_start + length],
+                rewards=rews[a_start:a_start + length],
+                terminated=bool(a["terminated"][i]),
+                truncated=bool(a["truncated"][i]),
+                seed=None if seed < 0 else seed,
+                success=None if success < 0 else bool(success),
+            ))
+            o_start += length + 1
+            a_start += length
+        return cls(trajectories, header)
+
+
+def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for pkg in ("pagar-bench", "gymnasium", "minigrid", "mujoco", "gymnasium-robotics", "numpy"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            pass
+    return out
+
+
+def record(
+    env_or_task: str | TaskSpec | gym.Env,
+    policy: Any = "expert",
+    episodes: int = 10,
+    seed: int = 0,
+    *,
+    seeds: Sequence[int] | None = None,
+    epsilon: float = 0.0,
+    deterministic: bool = True,
+    quality: str | None = None,
+    progress: bool = False,
+) -> Demonstrations:
+    """Record ``episodes`` episodes of ``policy`` into a :class:`Demonstrations` set.
+
+    Args:
+        env_or_task: a task id, a TaskSpec, or any Gymnasium env (a user's own).
+        policy: ``"expert"`` (the task's expert), an SB3 model, or a callable obs -> action.
+        episodes: number of episodes.
+        seed: demonstration-set seed; episode seeds come from the demonstration range
+            (disjoint from training and evaluation seeds), noise from ``seed`` too.
+        seeds: explicit episode reset seeds (overrides ``seed``'s range).
+        epsilon: action noise (see :func:`pagar_bench.policy.add_noise`).
+        quality: label stored in the header (default "optimal" if epsilon is 0, else "noisy").
+    """
+    if episodes <= 0:
+        raise PagarBenchError(f"episodes must be positive, got {episodes}")
+    if isinstance(env_or_task, gym.Env):
+        env, task, owns = env_or_task, None, False
+        task_id = env.spec.id if env.spec is not None else f"custom/{type(env.unwrapped).__name__}"
+    else:
+        task = spec(env_or_task)
+        env, task_id, owns = task.make(), task.id, True
+    episode_seeds = list(seeds) if seeds is not None else demo_seeds(episodes, seed)
+    if len(episode_seeds) != episodes:
+        raise PagarBenchError(f"got {len(episode_seeds)} seeds for {episodes} episodes")
+    rng = np.random.default_rng(seed)
+    act = as_action_fn(policy, env, task, deterministic=deterministic, rng=rng)
+    trajectories = []
+    iterator = range(episodes)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc=f"recording {task_id}", unit="ep")
+    try:
+        for i in iterator:
+            obs, _ = env.reset(seed=int(episode_seeds[i]))
+            observations, actions, rewards = [obs], [], []
+            terminated = truncated = False
+            info: dict = {}
+            while not (terminated or truncated):
+                action = add_noise(act(obs), env.action_space, epsilon, rng)
+                obs, reward, terminated, truncated, info = env.step(action)
+                observations.append(obs)
+                actions.append(np.asarray(action))
+                rewards.append(float(reward))
+            trajectories.append(Trajectory(
+                observations=np.stack(observations),
+                actions=np.stack(actions),
+                rewards=np.asarray(rewards, dtype=np.float32),
+                terminated=bool(terminated),
+                truncated=bool(truncated),
+                seed=int(episode_seeds[i]),
+                success=info.get("is_success"),
+            ))
+    finally:
+        if owns:
+            env.close()
+    header = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "task": task_id,
+        "observation_space": space_desc.describe(env.observation_space),
+        "action_space": space_desc.describe(env.action_space),
+        "expert": (task.expert if task is not None else None) if isinstance(policy, str) and policy == "expert"
+        else type(policy).__name__,
+        "quality": quality or ("optimal" if epsilon == 0 else "noisy"),
+        "epsilon": float(epsilon),
+        "episodes": episodes,
+        "seed": seed,
+        "versions": _versions(),
+    }
+    return Demonstrations(trajectories, header)
+
+
+def cache_dir() -> Path:
+    """Where :func:`load` caches generated demonstrations (``$PAGAR_BENCH_CACHE`` or ~/.cache)."""
+    return Path(os.environ.get("PAGAR_BENCH_CACHE", Path.home() / ".cache" / "pagar-bench")) / "demos"
+
+
+def noisy_epsilon(action_space: gym.Space) -> float:
+    return NOISY_EPSILON["discrete" if isinstance(action_space, gym.spaces.Discrete) else "continuous"]
+
+
+def load(task_id: str | TaskSpec, episodes: int = 10, quality: str = "optimal", seed: int = 0,
+         *, cache: bool = True) -> Demonstrations:
+    """The expert demonstrations of a task: generated on first use, then read from the cache.
+
+    The same arguments always give the same demonstrations (the expert and the noise are
+    seeded, episode seeds come from the demonstration range).
+    """
+    task = spec(task_id)
+    if quality not in QUALITIES:
+        raise PagarBenchError(f"quality must be one of {', '.join(QUALITIES)}, got {quality!r}")
+    from pagar_bench import __version__
+
+    name = f"{task.id.replace('/', '__')}__{quality}__{episodes}ep__seed{seed}__v{__version__}.npz"
+    path = cache_dir() / name
+    if cache and path.is_file():
+        try:
+            return Demonstrations.load(path)
+        except CorruptFileError:
+            path.unlink(missing_ok=True)  # a damaged cache entry is regenerated, not trusted
+    if quality == "noisy":
+        probe = task.make()
+        epsilon = noisy_epsilon(probe.action_space)
+        probe.close()
+    else:
+        epsilon = 0.0
+    demos = record(task, "expert", episodes=episodes, seed=seed, epsilon=epsilon, quality=quality)
+    if cache:
+        demos.save(path)
+    return demos

@@ -1,0 +1,26 @@
+# Sourced by scripts/demo.sh and scripts/test.sh: create .venv if needed and install
+# pagar-bench into it. torch==2.13.0 goes in FIRST and pinned: on these machines that is a
+# local CPU build, while an unpinned torch would pull a multi-GB CUDA build.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${PAGAR_BENCH_VENV:-$ROOT/.venv}"
+PY="${PYTHON:-python3}"
+if [ ! -x "$VENV/bin/python" ]; then
+    echo "[pagar-bench] creating $VENV" >&2
+    "$PY" -m venv "$VENV"
+fi
+# Re-install only when the dependency list changed (stamp = hash of pyproject.toml).
+STAMP="$VENV/.pagar-bench-installed"
+WANT="$(sha256sum "$ROOT/pyproject.toml" | cut -d' ' -f1)"
+if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
+    echo "[pagar-bench] installing dependencies into $VENV (a few minutes the first time)" >&2
+    "$VENV/bin/python" -m pip install --quiet --upgrade pip 2>&1 | grep -v "^WARNING: Location" >&2 || true
+    "$VENV/bin/python" -m pip install --quiet "torch==2.13.0" 2>&1 | grep -v "^WARNING: Location" >&2 || true
+    "$VENV/bin/python" -c "import torch" || { echo "[pagar-bench] torch 2.13.0 failed to install" >&2; exit 1; }
+    "$VENV/bin/python" -m pip install --quiet -e "$ROOT[test]" 2>&1 | grep -v "^WARNING: Location" >&2 || true
+    "$VENV/bin/python" -c "import pagar_bench" || { echo "[pagar-bench] install failed" >&2; exit 1; }
+    echo "$WANT" > "$STAMP"
+fi
+export PATH="$VENV/bin:$PATH"
+# One torch/BLAS thread per process: runs are parallelised across processes instead.
+export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"

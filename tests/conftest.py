@@ -1,0 +1,17 @@
+import os
+
+import pytest
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def pytest_configure(config):
+    import torch
+
+    torch.set_num_threads(1)
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path, monkeypatch):
+    """Each test generates demonstrations into its own cache folder."""
+    monkeypatch.setenv("PAGAR_BENCH_CACHE", str(tmp_path / "cache"))
