@@ -205,6 +205,16 @@ class Demonstrations(Sequence[Trajectory]):
             raise CorruptFileError(f"{path} is not a pagar-bench demonstration file (.npz); "
                                    "re-create it with `pagar-bench demos`")
         try:
+            with zipfile.ZipFile(path) as zf:
+                foreign = [n for n in zf.namelist() if not n.endswith(".npy")]
+        except (OSError, zipfile.BadZipFile) as e:
+            raise CorruptFileError(f"{path} is truncated or corrupt ({e}); re-create it with `pagar-bench demos`") from None
+        if foreign:
+            raise UntrustedFileError(
+                f"{path} holds non-array entries ({', '.join(foreign[:3])}): a torch/SB3 archive or pickled "
+                "objects; refused, never unpickled. Convert your data with pagar_bench.demos.record"
+            )
+        try:
             with np.load(path, allow_pickle=False) as data:
                 missing = [k for k in _KEYS if k not in data.files]
                 if missing:

@@ -1,0 +1,60 @@
+import pytest
+
+from pagar_bench.acceptance import evaluate, wilson_interval
+from pagar_bench.errors import PagarBenchError
+from pagar_bench.tasks import demo_seeds, eval_seeds
+
+TASK = "PAGAR/DoorKey-5x5-v0"
+
+
+def test_wilson_interval_matches_known_values():
+    lo, hi = wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-3) and hi == pytest.approx(0.9433, abs=1e-3)
+    assert wilson_interval(0, 20)[0] == 0.0 and wilson_interval(20, 20)[1] == 1.0
+
+
+def test_expert_is_acceptable_and_always_left_is_not():
+    good = evaluate("expert", TASK, episodes=20)
+    assert good.success_rate == 1.0 and good.acceptable and good.ci_low > 0.8
+    bad = evaluate(lambda obs: 0, TASK, episodes=5)
+    assert bad.success_rate == 0.0 and not bad.acceptable and bad.mean_return == 0.0
+    assert bad.mean_length == 250  # the whole horizon
+
+
+def test_evaluation_uses_held_out_seeds_by_default():
+    r = evaluate("random", TASK, episodes=4)
+    assert r.seeds == eval_seeds(4)
+
+
+def test_training_or_demo_seeds_are_refused_for_evaluation():
+    with pytest.raises(PagarBenchError, match="held out"):
+        evaluate("random", TASK, seeds=[0, 1])
+    with pytest.raises(PagarBenchError, match="held out"):
+        evaluate("random", TASK, seeds=demo_seeds(2))
+
+
+def test_sb3_models_are_evaluated_through_predict():
+    class Always:
+        def predict(self, obs, deterministic=True):
+            return 2, None  # forward into the wall
+
+    r = evaluate(Always(), TASK, episodes=2)
+    assert r.success_rate == 0.0 and r.episodes == 2
+
+
+def test_a_raw_env_gets_the_tasks_success_predicate():
+    import gymnasium as gym
+
+    from pagar_bench.tasks import spec
+
+    raw = spec(TASK).make_base()  # no SuccessInfo wrapper
+    r = evaluate("expert", TASK, episodes=3, env=raw)
+    assert r.success_rate == 1.0
+    assert isinstance(raw, gym.Env)
+
+
+def test_result_prints_verdict_and_serialises():
+    r = evaluate("random", TASK, episodes=3)
+    assert "not acceptable" in str(r) or "acceptable" in str(r)
+    d = r.to_dict()
+    assert d["episodes"] == 3 and d["threshold"] == 0.9 and len(d["seeds"]) == 3
