@@ -1,0 +1,132 @@
+"""Success of the continuous family's scripted experts on held-out evaluation seeds.
+
+    python benchmarks/experts_continuous.py [--episodes 200] [--noise 0 0.1]
+
+For each task and each noise level, the task's expert plays the first ``--episodes``
+evaluation seeds; with noise, Gaussian noise of std ``noise * (high - low)`` is added to
+every action (then clipped to the box), as the demo recorder does. The verdict is the
+task's own: ``info["is_success"]`` on the final step. Prints a table and writes
+``benchmarks/results/experts_continuous.json`` atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import tempfile
+import time
+from importlib import metadata
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import pagar_bench  # noqa: F401  (registers PAGAR/*)
+from pagar_bench.experts import make_expert
+from pagar_bench.tasks import eval_seeds, spec
+
+TASKS = ["PAGAR/InvertedPendulum-v0", "PAGAR/PointMaze-UMaze-v0", "PAGAR/FetchReach-v0"]
+RESULTS = Path(__file__).resolve().parent / "results" / "experts_continuous.json"
+
+
+def run_expert(task_id: str, seeds: list[int], noise: float, noise_seed: int = 0) -> dict:
+    """Roll the task's expert out on ``seeds``; per-episode success, return and length."""
+    env = gym.make(task_id)
+    expert = make_expert(task_id, env)
+    space = env.action_space
+    rng = np.random.default_rng(noise_seed)
+    success, returns, lengths = [], [], []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        episode_return, length = 0.0, 0
+        while True:
+            action = expert(obs)
+            if noise > 0:
+                action = action + rng.normal(0.0, noise * (space.high - space.low))
+                action = np.clip(action, space.low, space.high).astype(np.float32)
+            obs, reward, terminated, truncated, info = env.step(action)
+            episode_return += float(reward)
+            length += 1
+            if terminated or truncated:
+                break
+        success.append(bool(info["is_success"]))
+        returns.append(episode_return)
+        lengths.append(length)
+    env.close()
+    return {
+        "task": task_id,
+        "expert": spec(task_id).expert,
+        "noise_std_fraction_of_range": noise,
+        "episodes": len(seeds),
+        "success_rate": float(np.mean(success)),
+        "mean_return": float(np.mean(returns)),
+        "mean_length": float(np.mean(lengths)),
+        "max_length": int(np.max(lengths)),
+        "failed_seeds": [s for s, ok in zip(seeds, success) if not ok],
+    }
+
+
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def _write_atomic(path: Path, payload: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(payload, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.1],
+                        help="action-noise std as a fraction of the action range (one run each)")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+
+    seeds = eval_seeds(args.episodes)
+    start = time.perf_counter()
+    rows = []
+    header = f"{'task':<28} {'noise':>5} {'success':>8} {'return':>9} {'length':>8} {'seconds':>8}"
+    print(header)
+    print("-" * len(header))
+    for task_id in TASKS:
+        for noise in args.noise:
+            t0 = time.perf_counter()
+            row = run_expert(task_id, seeds, noise)
+            row["wall_s"] = round(time.perf_counter() - t0, 2)
+            rows.append(row)
+            print(f"{task_id:<28} {noise:>5.2f} {row['success_rate']:>8.3f} {row['mean_return']:>9.2f} "
+                  f"{row['mean_length']:>8.1f} {row['wall_s']:>8.1f}")
+    payload = {
+        "benchmark": "experts_continuous",
+        "seeds": {"kind": "eval", "first": seeds[0], "last": seeds[-1], "count": len(seeds)},
+        "results": rows,
+        "wall_s": round(time.perf_counter() - start, 2),
+        "git_commit": _git_commit(),
+        "python": platform.python_version(),
+        "versions": {name: metadata.version(name) for name in
+                     ("pagar-bench", "gymnasium", "gymnasium-robotics", "mujoco", "numpy")},
+    }
+    _write_atomic(args.out, payload)
+    print(f"wrote {args.out}")
+    return payload
+
+
+if __name__ == "__main__":
+    main()

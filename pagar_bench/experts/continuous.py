@@ -1,0 +1,260 @@
+"""Scripted experts of the continuous family: InvertedPendulum, PointMaze, FetchReach.
+
+Each is built on one env instance and reads the env's true state (``env.unwrapped``) on
+every call, never its own memory of earlier calls: an expert is a function of the current
+state, so it is correct after any ``reset`` (new episode, new goal) and after someone else
+has acted in between (the demo recorder's noisy steps).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from pagar_bench.errors import PagarBenchError
+
+
+def _unwrapped_with(env: gym.Env, attribute: str, expert: str) -> Any:
+    base = env.unwrapped
+    if not hasattr(base, attribute):
+        raise PagarBenchError(
+            f"{expert} needs an env whose unwrapped form has `{attribute}` "
+            f"(got {type(base).__name__}); build it on the task's own env: gym.make(task_id)"
+        )
+    return base
+
+
+def _box_clip(space: gym.spaces.Box, action: np.ndarray) -> np.ndarray:
+    return np.clip(action, space.low, space.high).astype(np.float32)
+
+
+def _saturate(vector: np.ndarray, limit: float = 1.0) -> np.ndarray:
+    """``vector`` scaled down so no entry exceeds ``limit``: the direction is kept.
+
+    Clipping each entry on its own would turn a mostly-sideways command diagonal and
+    steer a ball into the wall it is moving along.
+    """
+    peak = float(np.max(np.abs(vector), initial=0.0))
+    return vector * (limit / peak) if peak > limit else vector
+
+
+def _discrete_lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """K with u = -K x minimising sum x'Qx + u'Ru for x' = Ax + Bu (Riccati fixed point)."""
+    P = Q.copy()
+    for _ in range(100_000):
+        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P_next = Q + A.T @ P @ (A - B @ K)
+        converged = np.max(np.abs(P_next - P)) <= 1e-10 * max(1.0, np.max(np.abs(P)))
+        P = P_next
+        if converged:
+            return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    raise PagarBenchError("LQR: the Riccati iteration did not converge (is the linearised system stabilisable?)")
+
+
+def _linearised_env_step(model: Any, frame_skip: int, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of one env step about the rest state qpos = qvel = ctrl = 0.
+
+    Central differences over ``frame_skip`` calls of ``mj_step`` with the control held,
+    on a private ``MjData``: works with any integrator (InvertedPendulum uses RK4, which
+    ``mjd_transitionFD`` refuses).
+    """
+    data = mujoco.MjData(model)
+    nq, nv, nu = model.nq, model.nv, model.nu
+
+    def step(state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+        mujoco.mj_resetData(model, data)
+        data.qpos[:], data.qvel[:], data.ctrl[:] = state[:nq], state[nq:], ctrl
+        for _ in range(frame_skip):
+            mujoco.mj_step(model, data)
+        return np.concatenate([data.qpos, data.qvel])
+
+    x0, u0 = np.zeros(nq + nv), np.zeros(nu)
+    A = np.zeros((nq + nv, nq + nv))
+    B = np.zeros((nq + nv, nu))
+    for i in range(nq + nv):
+        dx = np.zeros(nq + nv)
+        dx[i] = eps
+        A[:, i] = (step(x0 + dx, u0) - step(x0 - dx, u0)) / (2 * eps)
+    for j in range(nu):
+        du = np.zeros(nu)
+        du[j] = eps
+        B[:, j] = (step(x0, u0 + du) - step(x0, u0 - du)) / (2 * eps)
+    return A, B
+
+
+class PendulumController:
+    """LQR state feedback for MuJoCo InvertedPendulum (``PAGAR/InvertedPendulum-v0``).
+
+    The gain is computed once from the env's own model: a finite-difference linearisation
+    of one env step (``frame_skip`` physics steps under the same control) about the
+    upright rest state, then the discrete Riccati equation. The
+    state is read from ``env.unwrapped.data`` as ``[qpos, qvel]``, the order of the
+    observation.
+
+    Args:
+        env: an InvertedPendulum env (any wrapping).
+        state_cost: diagonal of Q over ``[cart pos, pole angle, cart vel, pole ang vel]``.
+        action_cost: R, the cost of one unit of control squared.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        state_cost: tuple[float, float, float, float] = (0.1, 100.0, 0.1, 0.1),
+        action_cost: float = 0.1,
+    ):
+        self._base = _unwrapped_with(env, "data", "PendulumController")
+        self.action_space = env.action_space
+        model = self._base.model
+        if model.nq != 2 or model.nv != 2 or model.nu != 1:
+            raise PagarBenchError(
+                f"PendulumController expects the cart-pole model (nq=2, nv=2, nu=1), got "
+                f"nq={model.nq}, nv={model.nv}, nu={model.nu}"
+            )
+        frame_skip = int(getattr(self._base, "frame_skip", 1))
+        A, B = _linearised_env_step(model, frame_skip)
+        self.gain = _discrete_lqr_gain(A, B, np.diag(state_cost), np.array([[action_cost]]))
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        data = self._base.data
+        state = np.concatenate([data.qpos, data.qvel])
+        return _box_clip(self.action_space, -self.gain @ state)
+
+
+class PointMazeWaypoints:
+    """Waypoint controller for gymnasium-robotics PointMaze (``PAGAR/PointMaze-UMaze-v0``).
+
+    Every call: breadth-first search over the maze's free cells from the ball's cell to
+    the goal's cell; the target is the farthest cell centre on that path that the ball
+    can reach in a straight line keeping ``clearance`` from every wall (the exact goal
+    once it is in sight); then a PD force toward the target, scaled down as a whole
+    (direction kept) into the action box.
+
+    Args:
+        env: a PointMaze env (any wrapping; the maze need not be the U-maze).
+        kp: proportional gain, force per metre of distance to the target.
+        kd: derivative gain, force per m/s of ball velocity.
+        clearance: distance (metres) a straight move keeps from wall cells; more than the
+            ball's radius (0.1), so cutting a corner never snags on it.
+
+    Raises :class:`PagarBenchError` when the goal's cell cannot be reached from the ball's.
+    """
+
+    def __init__(self, env: gym.Env, kp: float = 10.0, kd: float = 1.0, clearance: float = 0.2):
+        self._base = _unwrapped_with(env, "maze", "PointMazeWaypoints")
+        self.action_space = env.action_space
+        self.kp, self.kd, self.clearance = kp, kd, clearance
+        maze = self._base.maze
+        self._free = np.array([[cell != 1 for cell in row] for row in maze.maze_map], dtype=bool)
+        walls = np.argwhere(~self._free)
+        self._wall_centres = np.array([maze.cell_rowcol_to_xy(cell) for cell in walls], dtype=float).reshape(-1, 2)
+        self._half_cell = 0.5 * float(maze.maze_size_scaling)
+
+    def _cell(self, xy: np.ndarray) -> tuple[int, int]:
+        row, col = self._base.maze.cell_xy_to_rowcol(xy)
+        return int(row), int(col)
+
+    def _is_free(self, cell: tuple[int, int]) -> bool:
+        row, col = cell
+        rows, cols = self._free.shape
+        return 0 <= row < rows and 0 <= col < cols and bool(self._free[row, col])
+
+    def _nearest_free(self, xy: np.ndarray) -> tuple[int, int]:
+        # The ball can sit a hair inside a wall cell's boundary (contact margin).
+        cells = np.argwhere(self._free)
+        centres = np.array([self._base.maze.cell_rowcol_to_xy(c) for c in cells])
+        row, col = cells[int(np.argmin(np.linalg.norm(centres - xy, axis=1)))]
+        return int(row), int(col)
+
+    def _path(self, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]]:
+        parent: dict[tuple[int, int], tuple[int, int] | None] = {start: None}
+        frontier = deque([start])
+        while frontier:
+            cell = frontier.popleft()
+            if cell == goal:
+                break
+            row, col = cell
+            for step in ((row - 1, col), (row + 1, col), (row, col - 1), (row, col + 1)):
+                if step not in parent and self._is_free(step):
+                    parent[step] = cell
+                    frontier.append(step)
+        if goal not in parent:
+            raise PagarBenchError(f"PointMazeWaypoints: no path from cell {start} to the goal's cell {goal}")
+        path = [goal]
+        while parent[path[-1]] is not None:
+            path.append(parent[path[-1]])
+        return path[::-1]
+
+    def _wall_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance from each point (n, 2) to the nearest wall cell (0 inside one)."""
+        gap = np.abs(points[:, None, :] - self._wall_centres[None, :, :]) - self._half_cell
+        return np.linalg.norm(np.maximum(gap, 0.0), axis=2).min(axis=1, initial=np.inf)
+
+    def _clear_line(self, start: np.ndarray, end: np.ndarray) -> bool:
+        """Whether the straight move start -> end keeps ``clearance`` from every wall.
+
+        A ball already closer to a wall than that (sliding along it) only has to get no
+        closer, or nothing would ever be in sight from there.
+        """
+        n = max(2, int(np.ceil(np.linalg.norm(end - start) / (0.1 * self._half_cell))) + 1)
+        points = start + np.linspace(0.0, 1.0, n)[:, None] * (end - start)
+        distance = self._wall_distance(points)
+        return bool(np.all(distance >= min(self.clearance, distance[0]) - 1e-9))
+
+    def target(self) -> np.ndarray:
+        """Where the ball is steered now (x, y)."""
+        base = self._base
+        position = np.array(base.point_env.data.qpos[:2], dtype=float)
+        goal = np.array(base.goal, dtype=float)
+        start = self._cell(position)
+        if not self._is_free(start):
+            start = self._nearest_free(position)
+        goal_cell = self._cell(goal)
+        if not self._is_free(goal_cell):
+            goal_cell = self._nearest_free(goal)
+        path = self._path(start, goal_cell)
+        waypoints = [np.asarray(base.maze.cell_rowcol_to_xy(np.array(cell)), dtype=float) for cell in path[1:-1]]
+        waypoints.append(goal)
+        for point in reversed(waypoints):
+            if self._clear_line(position, point):
+                return point
+        # Nothing in sight (a corner in the way): the next cell's centre, or the goal.
+        return waypoints[0]
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        velocity = np.array(self._base.point_env.data.qvel[:2], dtype=float)
+        position = np.array(self._base.point_env.data.qpos[:2], dtype=float)
+        force = self.kp * (self.target() - position) - self.kd * velocity
+        return _box_clip(self.action_space, _saturate(force))
+
+
+class FetchReachController:
+    """Proportional controller for gymnasium-robotics FetchReach (``PAGAR/FetchReach-v0``).
+
+    The action's first three entries move the gripper's mocap target by
+    ``0.05 * action`` metres; the controller asks for ``gain * (goal - gripper)``, scaled
+    down as a whole (direction kept) into the action box, with the gripper command at 0.
+
+    Args:
+        env: a FetchReach env (any wrapping).
+        gain: action per metre of error. The default ``1 / 0.05 = 20`` asks for the whole
+            gap in one step; the arm's lag makes that a quick, overshoot-free approach, and
+            a high gain keeps a caller's action noise from piling up (gain 10 lost 5% of
+            episodes to noise of std 0.2 * range, gain 20 lost 0.5%).
+    """
+
+    def __init__(self, env: gym.Env, gain: float = 20.0):
+        self._base = _unwrapped_with(env, "_utils", "FetchReachController")
+        self.action_space = env.action_space
+        self.gain = gain
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        base = self._base
+        gripper = base._utils.get_site_xpos(base.model, base.data, "robot0:grip")
+        action = np.zeros(self.action_space.shape, dtype=float)
+        action[:3] = _saturate(self.gain * (np.asarray(base.goal) - gripper))
+        return _box_clip(self.action_space, action)
