@@ -73,6 +73,69 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_overrides(pairs: Sequence[str], algo: str) -> dict:
+    """``--set field=value`` pairs, typed by the learner's config dataclass."""
+    import dataclasses
+
+    from pagar_bench.algorithms import learner_class
+
+    fields = {f.name: f for f in dataclasses.fields(learner_class(algo).Config)}
+    out = {}
+    for pair in pairs:
+        if "=" not in pair:
+            raise PagarBenchError(f"--set takes field=value, got {pair!r}")
+        key, raw = pair.split("=", 1)
+        if key not in fields:
+            raise PagarBenchError(f"{algo} has no option {key!r}; options: {', '.join(sorted(fields))}")
+        default = fields[key].default
+        try:
+            if isinstance(default, bool):
+                if raw.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(raw)
+                value = raw.lower() in ("true", "1")
+            elif isinstance(default, int):
+                value = int(float(raw)) if float(raw).is_integer() else int(raw)
+            elif isinstance(default, float):
+                value = float(raw)
+            else:
+                value = raw
+        except ValueError:
+            raise PagarBenchError(f"--set {key}: {raw!r} is not a valid {type(default).__name__}") from None
+        out[key] = value
+    return out
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from pagar_bench.training import RunConfig, train
+
+    run = RunConfig(algo=args.algo, task=args.task, demos=args.demos, demo_quality=args.demo_quality,
+                    demo_task=args.demo_task, demo_seed=args.demo_seed, frames=args.frames, seed=args.seed,
+                    eval_every=args.eval_every, eval_episodes=args.eval_episodes,
+                    final_eval_episodes=args.final_eval_episodes,
+                    overrides=_parse_overrides(args.set or [], args.algo))
+    record = train(run, args.out, progress=not args.no_progress)
+    final = record["final"]
+    verdict = "acceptable" if final["acceptable"] else "not acceptable"
+    print(f"{args.algo} on {record['task']}: success {final['success_rate']:.3f} "
+          f"[{final['ci_low']:.3f}, {final['ci_high']:.3f}] over {final['episodes']} held-out episodes -> {verdict}; "
+          f"{record['frames']} frames ({record['protagonist_frames']} protagonist), {record['wall_time_s']:.0f} s"
+          + (f"; run record in {args.out}/run.json" if args.out else ""))
+    return 0
+
+
+def _cmd_retrain(args: argparse.Namespace) -> int:
+    from pagar_bench.retrain import retrain
+
+    record = retrain(args.reward, args.task, algo=args.algo, frames=args.frames, seed=args.seed,
+                     eval_episodes=args.eval_episodes, progress=not args.no_progress, out=args.out)
+    final = record["final"]
+    print(f"{args.algo} retrained on the {record['reward_algorithm']} reward of {record['reward_task']}, "
+          f"judged on {record['task']}: success {final['success_rate']:.3f} "
+          f"[{final['ci_low']:.3f}, {final['ci_high']:.3f}] over {final['episodes']} held-out episodes "
+          f"({record['frames']} frames, {record['wall_time_s']:.0f} s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pagar-bench",
@@ -101,6 +164,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100, help="held-out episodes (default 100)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_evaluate)
+
+    from pagar_bench.algorithms import ALGORITHMS
+    from pagar_bench.retrain import SB3_ALGOS
+
+    p = sub.add_parser("train", help="learn a reward and a policy from demonstrations",
+                       description="Train one algorithm on one task; writes run.json, learner/ and reward/ to --out.")
+    p.add_argument("--algo", required=True, choices=list(ALGORITHMS), help="the learner")
+    p.add_argument("--task", required=True, help="task id, e.g. PAGAR/DoorKey-6x6-v0")
+    p.add_argument("--demos", type=int, default=10, help="expert demonstration episodes (default 10)")
+    p.add_argument("--demo-quality", choices=["optimal", "noisy"], default="optimal", help="demonstration quality")
+    p.add_argument("--demo-task", help="take the demonstrations from this task instead (transfer)")
+    p.add_argument("--demo-seed", type=int, default=0, help="demonstration-set seed (default 0)")
+    p.add_argument("--frames", type=int, default=200_000, help="env frames, every interaction counted (default 200000)")
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--eval-every", type=int, default=25_000, help="frames between held-out evaluations")
+    p.add_argument("--eval-episodes", type=int, default=20, help="held-out episodes per checkpoint (default 20)")
+    p.add_argument("--final-eval-episodes", type=int, default=100, help="held-out episodes at the end (default 100)")
+    p.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                   help="override a field of the learner's config (repeatable), e.g. --set lr=3e-4")
+    p.add_argument("--out", help="run directory (run.json, learner/, reward/, tb/)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("retrain", help="train a fresh SB3 agent on a saved reward",
+                       description="Train an SB3 / sb3-contrib algorithm from scratch on a saved learned reward "
+                                   "and judge it by the task's own success predicate.")
+    p.add_argument("--reward", required=True, help="reward directory (written by train: RUN/reward)")
+    p.add_argument("--task", required=True, help="task to train and judge on (the reward's own or another)")
+    p.add_argument("--algo", default="ppo", choices=list(SB3_ALGOS), help="SB3 algorithm (default ppo)")
+    p.add_argument("--frames", type=int, default=100_000, help="env frames (default 100000)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--eval-episodes", type=int, default=100, help="held-out episodes (default 100)")
+    p.add_argument("--out", help="write retrain.json here")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_retrain)
 
     p = sub.add_parser("demo", help="quick end-to-end demo on a small task",
                        description="Make demonstrations and evaluate the expert and a random policy.")

@@ -1,0 +1,31 @@
+"""The learners: PAGAR (on GAIL, VAIL or f-IRL), GAIL, VAIL, IQ-Learn and f-IRL.
+
+Every learner has SB3's shape: ``Algo(task, demos, seed=0, **config)``, ``.learn(frames)``,
+``.reward`` (a :class:`pagar_bench.reward.LearnedReward`), ``.policy`` (an SB3 model),
+``.save(dir)`` and ``Algo.load(dir)``.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from pagar_bench.errors import PagarBenchError
+
+# CLI name -> "module:Class"
+ALGORITHMS: dict[str, str] = {
+    "gail": "pagar_bench.algorithms.gail:GAIL",
+    "vail": "pagar_bench.algorithms.gail:VAIL",
+    "pagar-gail": "pagar_bench.algorithms.pagar:PAGARGAIL",
+    "pagar-vail": "pagar_bench.algorithms.pagar:PAGARVAIL",
+    "pagar-firl": "pagar_bench.algorithms.pagar:PAGARFIRL",
+    "iq-learn": "pagar_bench.algorithms.iq_learn:IQLearn",
+    "f-irl": "pagar_bench.algorithms.f_irl:FIRL",
+}
+
+
+def learner_class(name: str) -> type:
+    """The learner class registered under ``name`` (e.g. ``"pagar-gail"``)."""
+    if name not in ALGORITHMS:
+        raise PagarBenchError(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}")
+    module, cls = ALGORITHMS[name].split(":")
+    return getattr(importlib.import_module(module), cls)

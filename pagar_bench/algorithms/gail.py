@@ -1,0 +1,168 @@
+"""GAIL (Ho & Ermon, 2016) and VAIL (Peng et al., 2019) with a PPO generator.
+
+Each iteration: roll out pi under the env (n_envs x n_steps frames); take ``reward_steps``
+steps on the discriminator loss J_IRL over the rollout against as many expert samples;
+score the rollout with the updated reward r = log(1 - D) - log D (or a selected
+transform) in one batched forward pass; one PPO update on it.
+
+Decisions beyond ALGORITHMS.md:
+- the discriminator is updated before the rewards are read off it (as the ``imitation``
+  library does), so PPO always sees the current reward;
+- tasks where termination is failure (MuJoCo locomotion, InvertedPendulum) default to the
+  ``-log(D)`` transform: with the signed default a negative reward makes falling over
+  attractive, the well-known termination bias of adversarial IL.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+
+from pagar_bench.algorithms.core import ExpertBuffer, Learner, PPOConfig, RolloutCollector, compute_gae, \
+    make_actor_critic, make_vec_env, ppo_update
+from pagar_bench.algorithms.irl import GAILObjective, IRLObjective, VAILObjective
+from pagar_bench.reward import LearnedReward, make_reward
+from pagar_bench.tasks.spec import TaskSpec
+
+
+@dataclass
+class AdversarialConfig(PPOConfig):
+    """PPO settings plus the discriminator's (GAIL and VAIL, and PAGAR's IRL part)."""
+
+    reward_lr: float = 1e-3
+    reward_steps: int = 4
+    reward_batch: int = 0  # 0: the whole rollout against as many expert samples
+    transform: str = "log(1-D)-log(D)"
+    grad_penalty: float = 0.0
+    reward_clip: float = 10.0
+    # VAIL's bottleneck
+    bottleneck: int = 32
+    info_constraint: float = 0.5
+    beta_lr: float = 1e-4
+
+    @classmethod
+    def for_task(cls, task: TaskSpec, **overrides: Any) -> "AdversarialConfig":
+        base = PPOConfig.for_task(task).__dict__.copy()
+        if task.family in ("mujoco",):
+            base["transform"] = "-log(D)"
+        base.update(overrides)
+        return cls(**base)
+
+
+def make_irl(name: str, reward_space: tuple, config: AdversarialConfig, algorithm: str, task_id: str) -> IRLObjective:
+    """The IRL objective ``name`` ("gail" or "vail") with a fresh discriminator reward."""
+    obs_space, act_space = reward_space
+    bottleneck = config.bottleneck if name == "vail" else None
+    reward = make_reward("state-action", obs_space, act_space, transform=config.transform,
+                         bottleneck=bottleneck, clip=config.reward_clip, gamma=config.gamma,
+                         algorithm=algorithm, task=task_id)
+    if name == "gail":
+        return GAILObjective(reward, grad_penalty=config.grad_penalty)
+    if name == "vail":
+        return VAILObjective(reward, info_constraint=config.info_constraint, beta_lr=config.beta_lr)
+    raise ValueError(name)
+
+
+def rollout_batch(rollout) -> dict[str, torch.Tensor]:
+    """A rollout as a flat transition batch for the reward."""
+    return {"obs": rollout.flat("obs"), "actions": rollout.flat("actions"),
+            "next_obs": rollout.flat("next_obs"), "terminated": rollout.flat("terminated")}
+
+
+def reward_steps(irl: IRLObjective, optimizer: torch.optim.Optimizer, expert: ExpertBuffer,
+                 agent: dict[str, torch.Tensor], config: AdversarialConfig,
+                 generator: torch.Generator, extra_loss=None) -> dict[str, float]:
+    """``config.reward_steps`` gradient steps on J_IRL (plus ``extra_loss(stats)`` if given)."""
+    n = agent["obs"].shape[0]
+    stats: dict[str, float] = {}
+    for _ in range(config.reward_steps):
+        if config.reward_batch and config.reward_batch < n:
+            idx = torch.randint(n, (config.reward_batch,), generator=generator)
+            agent_mb = {k: v[idx] for k, v in agent.items()}
+        else:
+            agent_mb = agent
+        expert_mb = expert.sample(agent_mb["obs"].shape[0], generator)
+        loss, stats = irl.loss(expert_mb, agent_mb)
+        if extra_loss is not None:
+            extra, extra_stats = extra_loss(stats)
+            loss = loss + extra
+            stats.update(extra_stats)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        irl.after_step(stats)
+    return stats
+
+
+@torch.no_grad()
+def score(reward: LearnedReward, rollout) -> torch.Tensor:
+    """The learned reward of every step of ``rollout``, in one forward pass."""
+    b = rollout_batch(rollout)
+    return reward(b["obs"], b["actions"], b["next_obs"], b["terminated"])
+
+
+class GAIL(Learner):
+    """Generative adversarial imitation learning with a PPO generator.
+
+    ``GAIL(task, demos, seed=0, **config)``: see :class:`AdversarialConfig` for the options.
+    """
+
+    algo: ClassVar[str] = "gail"
+    Config: ClassVar[type] = AdversarialConfig
+    irl_name: ClassVar[str] = "gail"
+
+    @classmethod
+    def default_config(cls, task: TaskSpec) -> AdversarialConfig:
+        return AdversarialConfig.for_task(task)
+
+    def _setup(self) -> None:
+        c = self.config
+        self.venv = make_vec_env(self.task, c.n_envs, self.seed)
+        self.model = make_actor_critic(self.venv, c, self.seed)
+        self.collector = RolloutCollector(self.venv, self.model.policy)
+        self.irl = make_irl(self.irl_name, (self.venv.observation_space, self.venv.action_space), c,
+                            self.algo, self.task.id)
+        self.reward_optimizer = torch.optim.Adam(self.irl.reward.parameters(), lr=c.reward_lr)
+        self.expert = ExpertBuffer(self.demos) if self.demos is not None else None
+
+    def _iteration(self) -> dict[str, float]:
+        c = self.config
+        rollout = self.collector.collect(c.n_steps)
+        disc = reward_steps(self.irl, self.reward_optimizer, self.expert, rollout_batch(rollout), c, self.generator)
+        rewards = score(self.irl.reward, rollout)
+        compute_gae(rollout, rewards, c.gamma, c.gae_lambda)
+        ppo = ppo_update(self.model.policy, [(rollout, True)], c, self.generator)
+        metrics = {f"reward/{k}": v for k, v in disc.items()}
+        metrics.update({f"policy/{k}": v for k, v in ppo.items()})
+        metrics["reward/mean_learned_reward"] = float(rewards.mean())
+        metrics.update(self.collector.stats.drain())
+        return metrics
+
+    def _frame_counts(self) -> tuple[int, int]:
+        return self.collector.frames, self.collector.frames
+
+    @property
+    def reward(self) -> LearnedReward:
+        return self.irl.reward
+
+    @property
+    def policy(self):
+        return self.model
+
+    def _modules(self):
+        return {"policy": self.model.policy}
+
+    def _extra_state(self):
+        return {"irl": self.irl.state()}
+
+    def _load_extra_state(self, state):
+        self.irl.load_state(state.get("irl", {}))
+
+
+class VAIL(GAIL):
+    """Variational adversarial imitation learning: GAIL's discriminator through a bottleneck."""
+
+    algo: ClassVar[str] = "vail"
+    irl_name: ClassVar[str] = "vail"

@@ -1,0 +1,252 @@
+"""PAGAR: protagonist-antagonist guided adversarial reward (Zhou & Li, NeurIPS 2024).
+
+The protagonist pi_P minimises the worst-case regret over rewards under which the expert
+is near-optimal:
+
+    min_{pi_P} max_{r in R_{E,delta}} [ max_{pi_A} U_r(pi_A) - U_r(pi_P) ],
+    R_{E,delta} = { r : J_IRL(r) <= delta }.
+
+The constraint is relaxed with a multiplier c: the reward minimises
+L(theta) = J_IRL(theta) + c * (-Regret_hat(theta)), and after each reward step
+c <- c * exp(delta - J_IRL) (dual ascent on log c), or c stays fixed (``adaptive=False``).
+
+One iteration (the order of the authors' MiniGrid code):
+  1. roll out pi_P, then pi_A, under the current reward;
+  2. update pi_P: PPO on B_P plus the PPO-clipped off-policy term on B_A (ratio
+     pi_P / pi_A, B_A's advantages);
+  3. update pi_A: PPO on B_A;
+  4. update r: ``reward_steps`` steps on L over B_E, B_A, B_P; update c.
+
+The IRL part is any :class:`pagar_bench.algorithms.irl.IRLObjective`: GAIL's or VAIL's
+discriminator (trained antagonist, label 1, against expert, label 0) or f-IRL's loss.
+
+Decisions beyond ALGORITHMS.md:
+- importance ratios in the regret are detached and clamped into [0, ``ratio_clip``] so a
+  single sample where one policy is near zero cannot dominate a batch;
+- log c is kept within [log ``c_min``, log ``c_max``] (the dual ascent is otherwise
+  unbounded while J_IRL stays under delta).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+from gymnasium import spaces
+
+from pagar_bench.algorithms.core import ExpertBuffer, Learner, RolloutCollector, compute_gae, make_actor_critic, \
+    make_vec_env, ppo_update
+from pagar_bench.algorithms.gail import AdversarialConfig, make_irl, reward_steps, rollout_batch, score
+from pagar_bench.errors import PagarBenchError
+from pagar_bench.reward import LearnedReward
+from pagar_bench.tasks.spec import TaskSpec
+
+
+@dataclass
+class PAGARConfig(AdversarialConfig):
+    """PPO and discriminator settings plus PAGAR's (defaults: the paper's MiniGrid runs)."""
+
+    irl: str = "gail"
+    multiplier: float = 1e-3  # c_0
+    delta: float = 1.2  # bound on J_IRL: under GAIL's chance level 2 ln 2 = 1.386
+    adaptive: bool = True  # False: c stays at `multiplier`
+    c_min: float = 1e-6
+    c_max: float = 1e2
+    ratio_clip: float = 20.0
+    off_policy_term: bool = True  # protagonist also learns from B_A (ratio pi_P / pi_A)
+    off_policy_dual_clip: float = 3.0  # bound on that term's negative-advantage surrogate (0: none)
+    ratio_terms: bool = False  # the authors' optional clipped exp(r)/pi terms
+
+    @classmethod
+    def for_task(cls, task: TaskSpec, **overrides: Any) -> "PAGARConfig":
+        base = AdversarialConfig.for_task(task).__dict__.copy()
+        base.update(overrides)
+        return cls(**base)
+
+
+def policy_distance(policy_p, policy_a, obs: torch.Tensor) -> torch.Tensor:
+    """alpha: batch mean of ||pi_P(.|s) - pi_A(.|s)||_1 (squared distance of means for Gaussians)."""
+    dist_p = policy_p.get_distribution(obs).distribution
+    dist_a = policy_a.get_distribution(obs).distribution
+    if isinstance(policy_p.action_space, spaces.Discrete):
+        return (dist_p.probs - dist_a.probs).abs().sum(-1).mean()
+    return (dist_p.mean - dist_a.mean).pow(2).sum(-1).mean()
+
+
+def regret_estimate(r_p: torch.Tensor, r_a: torch.Tensor, ratio_ap: torch.Tensor, ratio_pa: torch.Tensor,
+                    alpha: torch.Tensor, gamma: float) -> tuple[torch.Tensor, dict[str, float]]:
+    """Regret_hat = R_P + R_A from both sample sets (TRPO-style bounds).
+
+    R_P = E_P[(pi_A/pi_P) r] - E_P[r] - C alpha^2 max|r|   (lower bound, from B_P)
+    R_A = E_A[r] - E_A[(pi_P/pi_A) r] + C alpha^2 max|r|   (upper bound, from B_A)
+    with C = 4 gamma / (1 - gamma); ratios and alpha are detached: only r moves.
+    """
+    c = 4.0 * gamma / (1.0 - gamma)
+    penalty = c * alpha.detach() ** 2
+    r_lower = (ratio_ap.detach() * r_p).mean() - r_p.mean() - penalty * r_p.abs().max()
+    r_upper = r_a.mean() - (ratio_pa.detach() * r_a).mean() + penalty * r_a.abs().max()
+    regret = r_lower + r_upper
+    return regret, {"regret": regret.item(), "regret_lower": r_lower.item(), "regret_upper": r_upper.item(),
+                    "alpha": float(alpha)}
+
+
+class PAGAR(Learner):
+    """PAGAR with a PPO protagonist and antagonist over an IRL objective (``irl``).
+
+    ``PAGAR(task, demos, irl="gail" | "vail" | "firl", seed=0, **config)``; see
+    :class:`PAGARConfig`. ``.policy`` is the protagonist (an SB3 PPO model);
+    ``.antagonist`` the antagonist.
+    """
+
+    algo: ClassVar[str] = "pagar"
+    Config: ClassVar[type] = PAGARConfig
+    default_irl: ClassVar[str] = "gail"
+
+    def __init__(self, task, demos=10, seed: int = 0, config: PAGARConfig | None = None, irl: str | None = None,
+                 **overrides: Any):
+        if irl is not None:
+            overrides["irl"] = irl
+        super().__init__(task, demos, seed, config, **overrides)
+
+    @classmethod
+    def default_config(cls, task: TaskSpec) -> PAGARConfig:
+        return PAGARConfig.for_task(task, irl=cls.default_irl)
+
+    @property
+    def name(self) -> str:
+        return f"pagar-{self.config.irl}"
+
+    def _setup(self) -> None:
+        c = self.config
+        if c.irl not in ("gail", "vail", "firl"):
+            raise PagarBenchError(f"PAGAR's irl must be 'gail', 'vail' or 'firl', got {c.irl!r}")
+        self.algo = f"pagar-{c.irl}"  # type: ignore[misc]
+        self.venv_p = make_vec_env(self.task, c.n_envs, self.seed, stream=0)
+        self.venv_a = make_vec_env(self.task, c.n_envs, self.seed, stream=1)
+        self.protagonist = make_actor_critic(self.venv_p, c, self.seed)
+        self.antagonist = make_actor_critic(self.venv_a, c, self.seed + 1)
+        self.collector_p = RolloutCollector(self.venv_p, self.protagonist.policy)
+        self.collector_a = RolloutCollector(self.venv_a, self.antagonist.policy)
+        spaces_ = (self.venv_p.observation_space, self.venv_p.action_space)
+        if c.irl == "firl":
+            from pagar_bench.algorithms.f_irl import make_firl_objective
+
+            self.irl = make_firl_objective(spaces_, c, self.algo, self.task.id)
+        else:
+            self.irl = make_irl(c.irl, spaces_, c, self.algo, self.task.id)
+        self.reward_optimizer = torch.optim.Adam(self.irl.reward.parameters(), lr=c.reward_lr)
+        self.expert = ExpertBuffer(self.demos) if self.demos is not None else None
+        self.log_c = math.log(c.multiplier)
+
+    @property
+    def multiplier(self) -> float:
+        return math.exp(self.log_c)
+
+    def _iteration(self) -> dict[str, float]:
+        c = self.config
+        # 1. roll out pi_P, then pi_A, under the current reward
+        roll_p = self.collector_p.collect(c.n_steps)
+        roll_a = self.collector_a.collect(c.n_steps)
+        rewards_p = score(self.irl.reward, roll_p)
+        rewards_a = score(self.irl.reward, roll_a)
+        compute_gae(roll_p, rewards_p, c.gamma, c.gae_lambda)
+        compute_gae(roll_a, rewards_a, c.gamma, c.gae_lambda)
+        # 2. protagonist: PPO on B_P + off-policy clipped term on B_A (ratio pi_P / pi_A)
+        batches = [(roll_p, True)] + ([(roll_a, False)] if c.off_policy_term else [])
+        ppo_p = ppo_update(self.protagonist.policy, batches, c, self.generator,
+                           dual_clip=c.off_policy_dual_clip or None)
+        # 3. antagonist: PPO on B_A
+        ppo_a = ppo_update(self.antagonist.policy, [(roll_a, True)], c, self.generator)
+        # 4. reward: J_IRL + c * (-Regret_hat) over B_E, B_A, B_P; then the multiplier
+        stats = self._reward_update(roll_p, roll_a)
+        metrics = {f"reward/{k}": v for k, v in stats.items()}
+        metrics.update({f"protagonist/{k}": v for k, v in ppo_p.items()})
+        metrics.update({f"antagonist/{k}": v for k, v in ppo_a.items()})
+        metrics["reward/mean_learned_reward"] = float(rewards_p.mean())
+        metrics.update(self.collector_p.stats.drain())
+        metrics.update({k.replace("train/", "train_antagonist/"): v for k, v in self.collector_a.stats.drain().items()})
+        return metrics
+
+    def _reward_update(self, roll_p, roll_a) -> dict[str, float]:
+        c = self.config
+        batch_p, batch_a = rollout_batch(roll_p), rollout_batch(roll_a)
+        pol_p, pol_a = self.protagonist.policy, self.antagonist.policy
+        with torch.no_grad():
+            acts_p = _policy_actions(pol_p, batch_p["actions"])
+            acts_a = _policy_actions(pol_a, batch_a["actions"])
+            # pi_A(a|s) / pi_P(a|s) on B_P and pi_P(a|s) / pi_A(a|s) on B_A, from the current policies
+            _, logp_a_on_p, _ = pol_a.evaluate_actions(batch_p["obs"], acts_p)
+            _, logp_p_on_p, _ = pol_p.evaluate_actions(batch_p["obs"], acts_p)
+            _, logp_p_on_a, _ = pol_p.evaluate_actions(batch_a["obs"], acts_a)
+            _, logp_a_on_a, _ = pol_a.evaluate_actions(batch_a["obs"], acts_a)
+            ratio_ap = (logp_a_on_p - logp_p_on_p).exp().clamp(0, c.ratio_clip)
+            ratio_pa = (logp_p_on_a - logp_a_on_a).exp().clamp(0, c.ratio_clip)
+            alpha = policy_distance(pol_p, pol_a, torch.cat([batch_p["obs"], batch_a["obs"]]))
+
+        def neg_regret(irl_stats: dict[str, float]):
+            r_p = self.irl.reward(batch_p["obs"], batch_p["actions"], batch_p["next_obs"], batch_p["terminated"])
+            r_a = self.irl.reward(batch_a["obs"], batch_a["actions"], batch_a["next_obs"], batch_a["terminated"])
+            regret, regret_stats = regret_estimate(r_p, r_a, ratio_ap, ratio_pa, alpha, c.gamma)
+            return -self.multiplier * regret, regret_stats
+
+        stats: dict[str, float] = {}
+        for _ in range(c.reward_steps):
+            # one step at a time so that c moves after each reward step, as the dual ascent says
+            stats = reward_steps(self.irl, self.reward_optimizer, self.expert, batch_a,
+                                 _one_step(c), self.generator, extra_loss=neg_regret)
+            if c.adaptive:
+                # c <- c * exp(delta - J_IRL): more regret weight while J_IRL is under delta
+                self.log_c = min(math.log(c.c_max), max(math.log(c.c_min), self.log_c + c.delta - stats["irl_loss"]))
+        stats["multiplier"] = self.multiplier
+        return stats
+
+    def _frame_counts(self) -> tuple[int, int]:
+        return self.collector_p.frames + self.collector_a.frames, self.collector_p.frames
+
+    @property
+    def reward(self) -> LearnedReward:
+        return self.irl.reward
+
+    @property
+    def policy(self):
+        return self.protagonist
+
+    def _modules(self):
+        return {"protagonist": self.protagonist.policy, "antagonist": self.antagonist.policy}
+
+    def _extra_state(self):
+        return {"log_c": self.log_c, "irl": self.irl.state()}
+
+    def _load_extra_state(self, state):
+        self.log_c = float(state.get("log_c", self.log_c))
+        self.irl.load_state(state.get("irl", {}))
+
+
+def _policy_actions(policy, actions: torch.Tensor) -> torch.Tensor:
+    return actions.long().flatten() if isinstance(policy.action_space, spaces.Discrete) else actions
+
+
+def _one_step(config: PAGARConfig) -> PAGARConfig:
+    import dataclasses
+
+    return dataclasses.replace(config, reward_steps=1)
+
+
+class PAGARGAIL(PAGAR):
+    """PAGAR on GAIL's discriminator loss (the paper's PAGAR-GAIL)."""
+
+    default_irl: ClassVar[str] = "gail"
+
+
+class PAGARVAIL(PAGAR):
+    """PAGAR on VAIL's bottlenecked discriminator loss (the paper's PAGAR-VAIL)."""
+
+    default_irl: ClassVar[str] = "vail"
+
+
+class PAGARFIRL(PAGAR):
+    """PAGAR on f-IRL's state-marginal-matching loss."""
+
+    default_irl: ClassVar[str] = "firl"

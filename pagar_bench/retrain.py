@@ -1,0 +1,104 @@
+"""Train a fresh SB3 / sb3-contrib agent on a saved learned reward: the transfer use case.
+
+The reward (``LearnedReward.load``) replaces the env's reward through
+:class:`pagar_bench.wrappers.VecLearnedReward`, one forward pass per vectorised step; the
+agent is then judged by the task's own success predicate on held-out seeds.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from pagar_bench.acceptance import evaluate
+from pagar_bench.errors import PagarBenchError
+from pagar_bench.networks import policy_kwargs_for
+from pagar_bench.tasks import spec, train_seed
+from pagar_bench.tasks.spec import TaskSpec
+
+# name -> (module, class, policy, on-policy)
+SB3_ALGOS: dict[str, tuple[str, str, str, bool]] = {
+    "ppo": ("stable_baselines3", "PPO", "MlpPolicy", True),
+    "a2c": ("stable_baselines3", "A2C", "MlpPolicy", True),
+    "dqn": ("stable_baselines3", "DQN", "MlpPolicy", False),
+    "sac": ("stable_baselines3", "SAC", "MlpPolicy", False),
+    "td3": ("stable_baselines3", "TD3", "MlpPolicy", False),
+    "ddpg": ("stable_baselines3", "DDPG", "MlpPolicy", False),
+    "qrdqn": ("sb3_contrib", "QRDQN", "MlpPolicy", False),
+    "trpo": ("sb3_contrib", "TRPO", "MlpPolicy", True),
+    "tqc": ("sb3_contrib", "TQC", "MlpPolicy", False),
+    "recurrentppo": ("sb3_contrib", "RecurrentPPO", "MlpLstmPolicy", True),
+}
+
+# The paper's PPO settings on MiniGrid (ALGORITHMS.md); other algorithms keep SB3's defaults.
+_MINIGRID_PPO = dict(n_steps=128, batch_size=256, n_epochs=4, learning_rate=1e-3, gamma=0.99, gae_lambda=0.95,
+                     ent_coef=0.01, vf_coef=0.5, clip_range=0.2)
+
+
+def make_sb3_model(algo: str, venv, task: TaskSpec, seed: int, **kwargs: Any):
+    """An SB3 / sb3-contrib model ``algo`` on ``venv`` with the suite's networks."""
+    import importlib
+
+    if algo not in SB3_ALGOS:
+        raise PagarBenchError(f"unknown SB3 algorithm {algo!r}; choose one of {', '.join(SB3_ALGOS)}")
+    module, cls_name, policy, _ = SB3_ALGOS[algo]
+    cls = getattr(importlib.import_module(module), cls_name)
+    defaults: dict[str, Any] = {}
+    if algo == "ppo" and task.family == "minigrid":
+        defaults.update(_MINIGRID_PPO)
+    defaults.update(kwargs)
+    pk = policy_kwargs_for(venv.observation_space, "ppo" if algo == "recurrentppo" else algo)
+    torch.manual_seed(seed)
+    try:
+        return cls(policy, venv, policy_kwargs=pk, device="cpu", verbose=0, **defaults)
+    except AssertionError as e:  # SB3 asserts on an action space the algorithm cannot take
+        raise PagarBenchError(f"{algo} cannot train on {task.id}: {e}") from None
+
+
+def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "ppo", frames: int = 100_000,
+            seed: int = 0, n_envs: int | None = None, eval_episodes: int = 100, deterministic: bool = False,
+            progress: bool = False, out: str | os.PathLike | None = None) -> dict[str, Any]:
+    """Train ``algo`` from scratch on the reward saved in ``reward_dir``, on ``task``.
+
+    Returns a record with the held-out success rate under the task's own predicate.
+    """
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from pagar_bench.reward import LearnedReward
+    from pagar_bench.training import write_json_atomic
+    from pagar_bench.wrappers.learned_reward import VecLearnedReward
+
+    torch.set_num_threads(1)
+    task = spec(task)
+    if algo not in SB3_ALGOS:
+        raise PagarBenchError(f"unknown SB3 algorithm {algo!r}; choose one of {', '.join(SB3_ALGOS)}")
+    on_policy = SB3_ALGOS[algo][3]
+    n_envs = n_envs or (16 if on_policy and task.family == "minigrid" else (4 if on_policy else 1))
+    venv = DummyVecEnv([task.make for _ in range(n_envs)])
+    reward = LearnedReward.load(reward_dir, env=venv)  # refuses a reward of other spaces
+    venv.seed(train_seed(seed, 500))
+    wrapped = VecLearnedReward(venv, reward)
+    model = make_sb3_model(algo, wrapped, task, seed)
+    start = time.time()
+    model.learn(total_timesteps=frames, progress_bar=progress)
+    result = evaluate(model, task, episodes=eval_episodes, deterministic=deterministic)
+    record = {
+        "reward": str(reward_dir),
+        "reward_algorithm": reward.algorithm,
+        "reward_task": reward.task,
+        "task": task.id,
+        "algo": algo,
+        "frames": int(model.num_timesteps),
+        "seed": seed,
+        "final": {k: v for k, v in result.to_dict().items() if k != "seeds"},
+        "wall_time_s": round(time.time() - start, 2),
+    }
+    if out is not None:
+        out = Path(out)
+        write_json_atomic(out / "retrain.json", record)
+    record["_model"] = model
+    return record
