@@ -1,0 +1,82 @@
+"""Regenerate the tables in README.md from the recorded benchmark results.
+
+Every figure in the README comes from a JSON file under ``benchmarks/results/`` written
+by a script in ``benchmarks/``; this fills the blocks between
+``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` markers. Run after the benchmarks:
+
+    python benchmarks/experts_minigrid.py
+    python benchmarks/experts_continuous.py
+    python benchmarks/view_equivalence.py
+    python scripts/update_readme.py
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+
+
+def _load(name: str) -> dict | None:
+    path = RESULTS / name
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def table_experts() -> str:
+    rows = ["| task | expert | action noise | episodes | success | mean return | mean length |",
+            "|---|---|---|---|---|---|---|"]
+    mg = _load("experts_minigrid.json")
+    if mg:
+        for r in mg["results"]:
+            rows.append(f"| {r['task']} | {mg['expert']} | none | {r['episodes']} | {r['success_rate']:.3f} | "
+                        f"{r['mean_return']:.3f} | {r['mean_length']:.1f} |")
+    ct = _load("experts_continuous.json")
+    if ct:
+        for r in ct["results"]:
+            noise = r["noise_std_fraction_of_range"]
+            rows.append(f"| {r['task']} | {r['expert']} | {'none' if noise == 0 else f'gaussian {noise:g} x range'} | "
+                        f"{r['episodes']} | {r['success_rate']:.3f} | {r['mean_return']:.2f} | {r['mean_length']:.1f} |")
+    src = []
+    if mg:
+        src.append("`python benchmarks/experts_minigrid.py`")
+    if ct:
+        src.append("`python benchmarks/experts_continuous.py`")
+    return "\n".join(rows) + f"\n\nHeld-out evaluation seeds from 1e9. Produced by {' and '.join(src)}."
+
+
+def table_view() -> str:
+    v = _load("view_equivalence.json")
+    if not v:
+        return "_not measured yet: run `python benchmarks/view_equivalence.py`_"
+    rows = ["| task | stock steps/s | PAGAR steps/s | ratio | steps compared | mismatches |", "|---|---|---|---|---|---|"]
+    for name, s in v["speed"].items():
+        eq = v["equivalence"].get(name, {})
+        rows.append(f"| {name} | {s['stock_steps_per_s']:,} | {s['fast_steps_per_s']:,} | {s['ratio']:.1f}x | "
+                    f"{eq.get('steps', 0):,} | {eq.get('mismatches', 0)} |")
+    return ("\n".join(rows) + f"\n\n{v['steps_compared']:,} steps compared image-for-image with minigrid, "
+            f"{v['mismatches']} mismatches. Raw random-action steps/s on {v['machine']['cpus']} cores "
+            f"(load {v['machine']['load_avg_1min']:.1f}); produced by `python benchmarks/view_equivalence.py`.")
+
+
+TABLES = {"experts": table_experts, "view": table_view}
+
+
+def main() -> int:
+    readme = ROOT / "README.md"
+    text = readme.read_text()
+    for name, fn in TABLES.items():
+        pattern = re.compile(rf"(<!-- table:{name} -->\n)(?:.*?\n)?(<!-- /table:{name} -->)", re.S)
+        if not pattern.search(text):
+            print(f"README.md has no table:{name} block", file=sys.stderr)
+            continue
+        text = pattern.sub(lambda m: m.group(1) + fn() + "\n" + m.group(2), text)
+    readme.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
