@@ -566,6 +566,13 @@ class Learner:
                 module.load_state_dict(state, strict=True)
             except RuntimeError as e:
                 raise CorruptFileError(f"{d}: weights of '{name}' do not fit the architecture ({str(e)[:200]})") from None
+        from pagar_bench.reward import LearnedReward
+
+        saved_reward = LearnedReward.load(d / "reward")
+        try:
+            learner.reward.load_state_dict(saved_reward.state_dict(), strict=True)
+        except RuntimeError as e:
+            raise CorruptFileError(f"{d / 'reward'} does not fit the learner's reward ({str(e)[:200]})") from None
         learner._load_extra_state(meta.get("state", {}))
         learner.frames = int(meta.get("frames", 0))
         learner.protagonist_frames = int(meta.get("protagonist_frames", 0))

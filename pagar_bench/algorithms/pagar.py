@@ -24,7 +24,15 @@ Decisions beyond ALGORITHMS.md:
 - importance ratios in the regret are detached and clamped into [0, ``ratio_clip``] so a
   single sample where one policy is near zero cannot dominate a batch;
 - log c is kept within [log ``c_min``, log ``c_max``] (the dual ascent is otherwise
-  unbounded while J_IRL stays under delta).
+  unbounded while J_IRL stays under delta);
+- the slack terms C alpha^2 max|r| of the two bounds count in the regret's value but not
+  in its gradient (``regret_slack_grad=False``): their gradient falls on the one sample of
+  each batch with the largest |r|, with weight C alpha^2 (about 140 at alpha = 0.6 and
+  gamma = 0.99, against 1/2048 for every other sample), and in our DoorKey runs it swamped
+  J_IRL as soon as c reached 1, so the discriminator stopped discriminating;
+- the off-policy protagonist term on B_A uses dual-clip PPO (``off_policy_dual_clip``):
+  pi_P / pi_A is far from 1 on most of another policy's samples, and without the bound the
+  negative-advantage samples dominated the protagonist's update.
 """
 
 from __future__ import annotations
@@ -58,6 +66,7 @@ class PAGARConfig(AdversarialConfig):
     off_policy_term: bool = True  # protagonist also learns from B_A (ratio pi_P / pi_A)
     off_policy_dual_clip: float = 3.0  # bound on that term's negative-advantage surrogate (0: none)
     ratio_terms: bool = False  # the authors' optional clipped exp(r)/pi terms
+    regret_slack_grad: bool = False  # let the slack C alpha^2 max|r| move the reward (see module doc)
 
     @classmethod
     def for_task(cls, task: TaskSpec, **overrides: Any) -> "PAGARConfig":
@@ -76,17 +85,21 @@ def policy_distance(policy_p, policy_a, obs: torch.Tensor) -> torch.Tensor:
 
 
 def regret_estimate(r_p: torch.Tensor, r_a: torch.Tensor, ratio_ap: torch.Tensor, ratio_pa: torch.Tensor,
-                    alpha: torch.Tensor, gamma: float) -> tuple[torch.Tensor, dict[str, float]]:
+                    alpha: torch.Tensor, gamma: float, slack_grad: bool = False) -> tuple[torch.Tensor, dict[str, float]]:
     """Regret_hat = R_P + R_A from both sample sets (TRPO-style bounds).
 
     R_P = E_P[(pi_A/pi_P) r] - E_P[r] - C alpha^2 max|r|   (lower bound, from B_P)
     R_A = E_A[r] - E_A[(pi_P/pi_A) r] + C alpha^2 max|r|   (upper bound, from B_A)
-    with C = 4 gamma / (1 - gamma); ratios and alpha are detached: only r moves.
+    with C = 4 gamma / (1 - gamma); ratios and alpha are detached: only r moves. Unless
+    ``slack_grad``, the slack terms C alpha^2 max|r| enter the value but not the gradient.
     """
     c = 4.0 * gamma / (1.0 - gamma)
     penalty = c * alpha.detach() ** 2
-    r_lower = (ratio_ap.detach() * r_p).mean() - r_p.mean() - penalty * r_p.abs().max()
-    r_upper = r_a.mean() - (ratio_pa.detach() * r_a).mean() + penalty * r_a.abs().max()
+    max_p, max_a = r_p.abs().max(), r_a.abs().max()
+    if not slack_grad:
+        max_p, max_a = max_p.detach(), max_a.detach()
+    r_lower = (ratio_ap.detach() * r_p).mean() - r_p.mean() - penalty * max_p
+    r_upper = r_a.mean() - (ratio_pa.detach() * r_a).mean() + penalty * max_a
     regret = r_lower + r_upper
     return regret, {"regret": regret.item(), "regret_lower": r_lower.item(), "regret_upper": r_upper.item(),
                     "alpha": float(alpha)}
@@ -188,7 +201,7 @@ class PAGAR(Learner):
         def neg_regret(irl_stats: dict[str, float]):
             r_p = self.irl.reward(batch_p["obs"], batch_p["actions"], batch_p["next_obs"], batch_p["terminated"])
             r_a = self.irl.reward(batch_a["obs"], batch_a["actions"], batch_a["next_obs"], batch_a["terminated"])
-            regret, regret_stats = regret_estimate(r_p, r_a, ratio_ap, ratio_pa, alpha, c.gamma)
+            regret, regret_stats = regret_estimate(r_p, r_a, ratio_ap, ratio_pa, alpha, c.gamma, c.regret_slack_grad)
             return -self.multiplier * regret, regret_stats
 
         stats: dict[str, float] = {}
