@@ -12,11 +12,7 @@ task's own: ``info["is_success"]`` on the final step. Prints a table and writes
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import platform
-import subprocess
-import tempfile
 import time
 from importlib import metadata
 from pathlib import Path
@@ -27,6 +23,8 @@ import numpy as np
 import pagar_bench  # noqa: F401  (registers PAGAR/*)
 from pagar_bench.experts import make_expert
 from pagar_bench.tasks import eval_seeds, spec
+from pagar_bench.files import write_json_atomic
+from pagar_bench.provenance import git_commit
 
 TASKS = ["PAGAR/InvertedPendulum-v0", "PAGAR/PointMaze-UMaze-v0", "PAGAR/FetchReach-v0"]
 RESULTS = Path(__file__).resolve().parent / "results" / "experts_continuous.json"
@@ -69,28 +67,6 @@ def run_expert(task_id: str, seeds: list[int], noise: float, noise_seed: int = 0
     }
 
 
-def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-                             cwd=Path(__file__).resolve().parent)
-        return out.stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
-def _write_atomic(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(payload, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=200)
@@ -118,12 +94,12 @@ def main(argv: list[str] | None = None) -> dict:
         "seeds": {"kind": "eval", "first": seeds[0], "last": seeds[-1], "count": len(seeds)},
         "results": rows,
         "wall_s": round(time.perf_counter() - start, 2),
-        "git_commit": _git_commit(),
+        "git_commit": git_commit(),
         "python": platform.python_version(),
         "versions": {name: metadata.version(name) for name in
                      ("pagar-bench", "gymnasium", "gymnasium-robotics", "mujoco", "numpy")},
     }
-    _write_atomic(args.out, payload)
+    write_json_atomic(args.out, payload)
     print(f"wrote {args.out}")
     return payload
 

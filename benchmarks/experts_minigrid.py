@@ -9,10 +9,7 @@ call) and writes the same numbers as JSON, atomically (temp file + ``os.replace`
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import platform
-import tempfile
 import time
 from importlib.metadata import version
 from pathlib import Path
@@ -24,6 +21,7 @@ import pagar_bench  # noqa: F401  (registers the PAGAR/* ids)
 from pagar_bench.experts.minigrid import MiniGridPlanner
 from pagar_bench.tasks import eval_seeds
 from pagar_bench.tasks.minigrid import MINIGRID_TASKS
+from pagar_bench.files import write_json_atomic
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "experts_minigrid.json"
 
@@ -59,19 +57,6 @@ def evaluate(task: str, seeds: list[int]) -> dict:
         "mean_return": float(np.mean(returns)),
         "planner_us_per_call": 1e6 * plan_time / calls,
     }
-
-
-def write_json_atomic(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(payload, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
 
 
 def main() -> None:

@@ -19,13 +19,10 @@ from __future__ import annotations
 import argparse
 import cProfile
 import io
-import json
 import os
 import platform
 import pstats
 import statistics
-import subprocess
-import tempfile
 import time
 from pathlib import Path
 
@@ -37,6 +34,8 @@ from minigrid.core.world_object import Door, Key
 
 import pagar_bench  # noqa: F401  (registers the PAGAR/* ids)
 from pagar_bench.tasks.minigrid import MINIGRID_TASKS
+from pagar_bench.files import write_json_atomic
+from pagar_bench.provenance import git_commit
 
 RESULTS = Path(__file__).parent / "results" / "view_equivalence.json"
 _GRID_ACTIONS = [Actions.pickup, Actions.drop, Actions.toggle]
@@ -153,27 +152,6 @@ def profile(name: str, steps: int) -> str:
     return text.getvalue()
 
 
-def write_atomic(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
-def _git_commit() -> str | None:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=8, help="seeds per task (equivalence)")
@@ -226,10 +204,10 @@ def main() -> None:
                      "gymnasium": gym.__version__, "minigrid": minigrid.__version__},
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                     "load_avg_1min": os.getloadavg()[0]},
-        "git_commit": _git_commit(),
+        "git_commit": git_commit(),
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    write_atomic(args.out, result)
+    write_json_atomic(args.out, result)
     print(f"wrote {args.out}")
     if args.profile:
         print(profile("DoorKey-6x6", args.speed_steps))

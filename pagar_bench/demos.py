@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +23,9 @@ import numpy as np
 
 from pagar_bench import spaces as space_desc
 from pagar_bench.errors import CorruptFileError, PagarBenchError, UntrustedFileError
+from pagar_bench.files import atomic_file
 from pagar_bench.policy import add_noise, as_action_fn
+from pagar_bench.provenance import versions
 from pagar_bench.tasks import demo_seeds, spec
 from pagar_bench.tasks.spec import TaskSpec
 
@@ -174,15 +175,9 @@ class Demonstrations(Sequence[Trajectory]):
             "seeds": np.array([-1 if t.seed is None else t.seed for t in ts], dtype=np.int64),
             "success": np.array([-1 if t.success is None else int(t.success) for t in ts], dtype=np.int8),
         }
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
+        with atomic_file(path) as tmp:
+            with open(tmp, "wb") as f:
                 np.savez_compressed(f, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
         return path
 
     @classmethod
@@ -299,18 +294,6 @@ class Demonstrations(Sequence[Trajectory]):
         return cls(trajectories, header)
 
 
-def _versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {}
-    for pkg in ("pagar-bench", "gymnasium", "minigrid", "mujoco", "gymnasium-robotics", "numpy"):
-        try:
-            out[pkg] = version(pkg)
-        except PackageNotFoundError:
-            pass
-    return out
-
-
 def record(
     env_or_task: str | TaskSpec | gym.Env,
     policy: Any = "expert",
@@ -390,7 +373,7 @@ def record(
         "epsilon": float(epsilon),
         "episodes": episodes,
         "seed": seed,
-        "versions": _versions(),
+        "versions": versions(("pagar-bench", "gymnasium", "minigrid", "mujoco", "gymnasium-robotics", "numpy")),
     }
     return Demonstrations(trajectories, header)
 

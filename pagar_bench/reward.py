@@ -14,7 +14,9 @@ Kinds (``REWARD_KINDS``; loading looks the name up there and imports nothing):
   its logit;
 - ``"state"`` (:class:`StateReward`): r(s), f-IRL;
 - ``"soft-q"`` (:class:`SoftQReward`): IQ-Learn's implicit reward
-  r(s, a, s') = Q(s, a) - gamma (1 - terminated) V(s'); discrete actions only for now.
+  r(s, a, s') = Q(s, a) - gamma (1 - terminated) V(s'); discrete actions;
+- ``"soft-q-continuous"`` (:class:`ContinuousSoftQReward`): the same for Box actions, with
+  V(s') from IQ-Learn's SAC actor.
 
 Every reward leaving :meth:`LearnedReward.forward` is finite and inside ``[-clip, clip]``.
 
@@ -29,8 +31,6 @@ import json
 import math
 import os
 import shutil
-import tempfile
-import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -42,6 +42,7 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
+from pagar_bench.files import replace_dir, temp_dir_beside
 from pagar_bench.errors import CorruptFileError, PagarBenchError, SpaceMismatchError, UntrustedFileError
 from pagar_bench.networks import MINIGRID_HIDDEN, MLP, MUJOCO_HIDDEN, is_minigrid_view, make_encoder
 from pagar_bench.spaces import check_matches, describe
@@ -346,7 +347,7 @@ class LearnedReward(nn.Module):
         target.parent.mkdir(parents=True, exist_ok=True)
         text = json.dumps(self.config(), indent=2, allow_nan=False) + "\n"
         tensors = {k: v.detach().cpu().contiguous().clone() for k, v in self.state_dict().items()}
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+        tmp = temp_dir_beside(target)
         try:
             safetensors.torch.save_file(tensors, str(tmp / WEIGHTS_FILE), metadata={"format": FORMAT})
             with open(tmp / CONFIG_FILE, "w", encoding="utf-8") as f:
@@ -355,7 +356,7 @@ class LearnedReward(nn.Module):
                 with open(tmp / name, "rb") as f:
                     os.fsync(f.fileno())
             os.chmod(tmp, 0o755)
-            _replace_dir(tmp, target)
+            replace_dir(tmp, target)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
@@ -421,7 +422,8 @@ class LearnedReward(nn.Module):
 
 
 def make_reward(kind: str, observation_space: spaces.Space, action_space: spaces.Space, **kwargs: Any) -> LearnedReward:
-    """Build a fresh reward of a registered ``kind`` (``"state-action"``, ``"state"``, ``"soft-q"``)."""
+    """Build a fresh reward of a registered ``kind`` (``"state-action"``, ``"state"``, ``"soft-q"``,
+    ``"soft-q-continuous"``)."""
     if kind not in REWARD_KINDS:
         raise PagarBenchError(f"unknown reward kind {kind!r}; known kinds: {', '.join(sorted(REWARD_KINDS))}")
     return REWARD_KINDS[kind](observation_space, action_space, **kwargs)
@@ -614,6 +616,156 @@ class SoftQReward(LearnedReward):
         return q - self.gamma * (1.0 - done) * self.value(next_obs)
 
 
+#: log-std bounds of :class:`SquashedGaussianActor`: Stable-Baselines3's SAC, whose actor can share its weights.
+LOG_STD_BOUNDS = (-20.0, 2.0)
+
+
+class SquashedGaussianActor(nn.Module):
+    """SAC's tanh-Gaussian policy on features: a = tanh(u), u ~ N(mu(h), exp(log_std(h))), a in [-1, 1]^d.
+
+    Laid out like Stable-Baselines3's SAC ``Actor`` (``latent_pi``, ``mu``, ``log_std``, log-std
+    clamped to :data:`LOG_STD_BOUNDS`), so an SB3 ``SAC`` model can run these very modules.
+
+    Args:
+        in_dim: input features.
+        hidden: hidden sizes of the trunk ``latent_pi``.
+        action_dim: action dimensions.
+        activation: module class between layers.
+    """
+
+    def __init__(self, in_dim: int, hidden: Sequence[int], action_dim: int, activation: type[nn.Module]):
+        super().__init__()
+        self.latent_pi = MLP(in_dim, hidden, None, activation)
+        self.mu = nn.Linear(self.latent_pi.out_dim, action_dim)
+        self.log_std = nn.Linear(self.latent_pi.out_dim, action_dim)
+
+    def distribution(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and clamped log-std of the pre-squash Gaussian, each ``(batch, action_dim)``."""
+        h = self.latent_pi(features)
+        return self.mu(h), self.log_std(h).clamp(*LOG_STD_BOUNDS)
+
+    def sample(self, features: torch.Tensor, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reparameterised actions in [-1, 1] and their log-probabilities.
+
+        ``noise``: standard-normal draws broadcastable against ``(batch, action_dim)`` (e.g.
+        ``(k, 1, action_dim)`` for k actions per state); fresh ones when ``None``.
+        """
+        mu, log_std = self.distribution(features)
+        if noise is None:
+            noise = torch.randn_like(mu)
+        u = mu + log_std.exp() * noise
+        action = torch.tanh(u)
+        # log pi(a|s) = log N(u; mu, std) - sum_i log(1 - tanh(u_i)^2)  (change of variables)
+        log_prob = torch.distributions.Normal(mu, log_std.exp()).log_prob(u).sum(-1)
+        log_prob = log_prob - torch.log(1.0 - action.pow(2) + 1e-6).sum(-1)
+        return action, log_prob
+
+    def mode(self, features: torch.Tensor) -> torch.Tensor:
+        """The deterministic action tanh(mu), ``(batch, action_dim)``."""
+        return torch.tanh(self.distribution(features)[0])
+
+
+@_register_kind
+class ContinuousSoftQReward(LearnedReward):
+    """IQ-Learn's implicit reward for Box actions: r(s, a, s') = Q(s, a) - gamma (1 - terminated) V(s').
+
+    Holds the critic Q(s, a) and the SAC actor pi that defines the soft value
+    V(s) = E_{a~pi}[Q(s, a) - alpha log pi(a|s)]. Q and pi work on actions rescaled to
+    [-1, 1] (:meth:`normalise_actions`); :meth:`reward` takes the env's own actions. To
+    make the reward a deterministic function of (s, a, s'), :meth:`value` averages
+    ``value_samples`` actions drawn with fixed standard-normal noise (the same for every
+    state, so a transition scores the same in any batch).
+
+    Args:
+        hidden: hidden sizes of Q and of the actor's trunk (default: 100, 100).
+        activation: ``"relu"`` (SAC's and IQ-Learn's), ``"tanh"`` or ``"elu"``.
+        alpha: entropy temperature of the soft value.
+        value_samples: actions per state in :meth:`value`.
+        **common: see :class:`LearnedReward`; ``gamma`` is the soft-Bellman discount.
+    """
+
+    kind = "soft-q-continuous"
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        *,
+        hidden: Sequence[int] | None = None,
+        activation: str = "relu",
+        alpha: float = 0.01,
+        value_samples: int = 16,
+        **common: Any,
+    ):
+        if not isinstance(action_space, spaces.Box) or not (
+            np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))
+        ):
+            raise PagarBenchError(
+                f"the soft-q-continuous reward takes bounded Box actions, got {action_space!r}; "
+                "for Discrete actions use the 'soft-q' reward"
+            )
+        super().__init__(observation_space, action_space, **common)
+        if not _is_number(alpha) or not 0 < alpha < math.inf:
+            raise PagarBenchError(f"alpha must be a positive finite number, got {alpha!r}")
+        if not _is_positive_int(value_samples):
+            raise PagarBenchError(f"value_samples must be a positive integer, got {value_samples!r}")
+        self.hidden = _check_hidden(hidden if hidden is not None else self._default_hidden())
+        self.activation = _check_choice("activation", activation, ACTIVATIONS)
+        self.alpha = float(alpha)
+        self.value_samples = value_samples
+        act_dim = self._action_dim()
+        self.q_net = MLP(self.feature_dim + act_dim, self.hidden, 1, ACTIVATIONS[activation])
+        self.actor = SquashedGaussianActor(self.feature_dim, self.hidden, act_dim, ACTIVATIONS[activation])
+        # derived from the space and a fixed seed, so not saved with the weights
+        low = torch.as_tensor(action_space.low, dtype=torch.float32).reshape(-1)
+        high = torch.as_tensor(action_space.high, dtype=torch.float32).reshape(-1)
+        self.register_buffer("action_low", low, persistent=False)
+        self.register_buffer("action_high", high, persistent=False)
+        noise = torch.randn(value_samples, 1, act_dim, generator=torch.Generator().manual_seed(0))
+        self.register_buffer("value_noise", noise, persistent=False)
+
+    def architecture(self) -> dict[str, Any]:
+        return {"hidden": list(self.hidden), "activation": self.activation, "alpha": self.alpha,
+                "value_samples": self.value_samples}
+
+    def normalise_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """Env actions mapped affinely from [low, high] to [-1, 1] (clipped), ``(batch, action_dim)``."""
+        a = actions.float().reshape(actions.shape[0], -1)
+        return (2.0 * (a - self.action_low) / (self.action_high - self.action_low) - 1.0).clamp(-1.0, 1.0)
+
+    def env_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """Actions in [-1, 1] mapped back to the env's [low, high] (SB3's ``unscale_action``)."""
+        a = self.action_low + 0.5 * (actions + 1.0) * (self.action_high - self.action_low)
+        return a.reshape(actions.shape[0], *self.action_space.shape)
+
+    def q_of_features(self, features: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Q on encoder features and [-1, 1] actions; leading dims broadcast, shape ``(..., )``."""
+        features = features.expand(*actions.shape[:-1], features.shape[-1])
+        return self.q_net(torch.cat([features, actions], -1)).squeeze(-1)
+
+    def q_value(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Q(s, a) for actions in [-1, 1], ``(batch,)``."""
+        return self.q_of_features(self.features(obs), actions)
+
+    def sample_actions(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fresh actions a ~ pi(.|s) in [-1, 1] and log pi(a|s)."""
+        return self.actor.sample(self.features(obs))
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """Soft value V(s) = mean_k [Q(s, a_k) - alpha log pi(a_k|s)], a_k from the fixed noise, ``(batch,)``."""
+        f = self.features(obs)
+        actions, log_prob = self.actor.sample(f, self.value_noise)
+        return (self.q_of_features(f, actions) - self.alpha * log_prob).mean(0)
+
+    def raw_reward(self, obs, actions, next_obs, terminated):
+        if next_obs is None:
+            raise PagarBenchError("the soft-q-continuous reward r(s, a, s') needs next_obs")
+        q = self.q_value(obs, self.normalise_actions(actions))
+        done = torch.zeros_like(q) if terminated is None else terminated.to(q.dtype).reshape(q.shape)
+        # r = Q(s, a) - gamma (1 - d) V(s'): IQ-Learn's inverse soft-Bellman operator.
+        return q - self.gamma * (1.0 - done) * self.value(next_obs)
+
+
 # -- file helpers -------------------------------------------------------------------------
 
 
@@ -636,21 +788,6 @@ def _check_choice(name: str, value: Any, choices: Any) -> Any:
     if not isinstance(value, str) or value not in choices:
         raise PagarBenchError(f"unknown {name} {value!r}; choose one of {', '.join(choices)}")
     return value
-
-
-def _replace_dir(src: Path, target: Path) -> None:
-    """Move the finished directory ``src`` to ``target``, replacing a previous save there."""
-    if not target.exists():
-        os.replace(src, target)
-        return
-    old = target.parent / f".{target.name}.{uuid.uuid4().hex[:8]}.old"
-    os.replace(target, old)
-    try:
-        os.replace(src, target)
-    except BaseException:
-        os.replace(old, target)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
 
 
 def _reject_constant(name: str) -> None:

@@ -13,13 +13,8 @@ the policy itself, and a greedy MiniGrid policy can loop forever where the polic
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
-import platform
 import resource
-import subprocess
-import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +27,8 @@ from pagar_bench import demos as demos_module
 from pagar_bench.acceptance import evaluate
 from pagar_bench.algorithms import learner_class
 from pagar_bench.errors import PagarBenchError
+from pagar_bench.files import write_json_atomic
+from pagar_bench.provenance import git_commit, machine, versions
 from pagar_bench.tasks import spec
 
 RUN_SCHEMA = "pagar-bench-run/1"
@@ -56,47 +53,9 @@ class RunConfig:
     overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
-def git_commit() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).resolve().parent)
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-def versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version()}
-    for pkg in ("pagar-bench", "torch", "numpy", "gymnasium", "minigrid", "mujoco", "gymnasium-robotics",
-                "stable-baselines3", "sb3-contrib", "rliable"):
-        try:
-            out[pkg] = version(pkg)
-        except PackageNotFoundError:
-            pass
-    return out
-
-
 def peak_memory_mb() -> float:
     """Peak resident memory of this process (Linux reports KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to ``path`` through a temp file and a rename: never a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".tmp-{path.name}-", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1, sort_keys=True, allow_nan=False)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class _TensorBoard:
@@ -178,11 +137,11 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "versions": versions(),
         "git_commit": git_commit(),
-        "host": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": sys.version.split()[0]},
+        "host": machine(),
     }
     if out_dir is not None:
         learner.save(out_dir / "learner")
         learner.reward.save(out_dir / "reward")
-        write_json_atomic(out_dir / "run.json", record)
+        write_json_atomic(out_dir / "run.json", record, indent=1)
     record["_learner"] = learner
     return record

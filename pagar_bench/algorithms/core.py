@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, ClassVar, Sequence
@@ -33,6 +32,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from pagar_bench.demos import Demonstrations
 from pagar_bench.errors import PagarBenchError
+from pagar_bench.files import replace_dir, temp_dir_beside
 from pagar_bench.networks import policy_kwargs_for
 from pagar_bench.spaces import describe as describe_space
 from pagar_bench.tasks import spec, train_seed
@@ -501,7 +501,7 @@ class Learner:
 
         target = Path(directory)
         target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile_dir(target))
+        tmp = temp_dir_beside(target)
         try:
             self.reward.save(tmp / "reward")
             # clone: SB3 shares the features extractor between actor and critic, safetensors
@@ -585,26 +585,6 @@ class Learner:
             return env.observation_space, env.action_space
         finally:
             env.close()
-
-
-def tempfile_dir(target: Path) -> str:
-    import tempfile
-
-    return tempfile.mkdtemp(prefix=f".tmp-{target.name}-", dir=target.parent)
-
-
-def replace_dir(src: Path, target: Path) -> None:
-    """Move directory ``src`` to ``target``, replacing it; the swap is two renames."""
-    import shutil
-
-    if target.exists():
-        old = Path(tempfile_dir(target))
-        old.rmdir()
-        os.replace(target, old)
-        os.replace(src, target)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(src, target)
 
 
 def segment_ids(rollout: Rollout) -> torch.Tensor:
