@@ -387,6 +387,19 @@ def noisy_epsilon(action_space: gym.Space) -> float:
     return NOISY_EPSILON["discrete" if isinstance(action_space, gym.spaces.Discrete) else "continuous"]
 
 
+def expert_fingerprint(task: TaskSpec) -> str:
+    """A short hash of the source of the task's expert (part of the demo cache key)."""
+    import hashlib
+    import inspect
+
+    from pagar_bench.experts import expert_class
+
+    if task.expert is None:
+        return "noexpert"
+    source = Path(inspect.getsourcefile(expert_class(task.expert)) or "").read_bytes()
+    return hashlib.sha256(source).hexdigest()[:12]
+
+
 def load(task_id: str | TaskSpec, episodes: int = 10, quality: str = "optimal", seed: int = 0,
          *, cache: bool = True) -> Demonstrations:
     """The expert demonstrations of a task: generated on first use, then read from the cache.
@@ -399,7 +412,9 @@ def load(task_id: str | TaskSpec, episodes: int = 10, quality: str = "optimal", 
         raise PagarBenchError(f"quality must be one of {', '.join(QUALITIES)}, got {quality!r}")
     from pagar_bench import __version__
 
-    name = f"{task.id.replace('/', '__')}__{quality}__{episodes}ep__seed{seed}__v{__version__}.npz"
+    # the expert's source is part of the key: a changed expert never serves stale demos
+    name = (f"{task.id.replace('/', '__')}__{quality}__{episodes}ep__seed{seed}__v{__version__}"
+            f"__{expert_fingerprint(task)}.npz")
     path = cache_dir() / name
     if cache and path.is_file():
         try:
