@@ -201,3 +201,13 @@ def test_bad_quality_and_episode_counts_are_refused():
         demos.load(TASK, quality="perfect")
     with pytest.raises(PagarBenchError, match="positive"):
         demos.record(TASK, "random", episodes=0)
+
+
+def test_cache_is_keyed_by_the_experts_source(monkeypatch):
+    demos.load(TASK, episodes=2)
+    monkeypatch.setattr(demos, "expert_fingerprint", lambda task: "an-edited-expert")
+    calls = []
+    original = demos.record
+    monkeypatch.setattr(demos, "record", lambda *a, **k: calls.append(1) or original(*a, **k))
+    demos.load(TASK, episodes=2)
+    assert calls == [1]  # a changed expert regenerates instead of serving stale demos
