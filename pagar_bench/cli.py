@@ -62,14 +62,35 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from pagar_bench import demos
     from pagar_bench.acceptance import evaluate
+    from pagar_bench.retrain import retrain
+    from pagar_bench.training import RunConfig, train
 
-    print(f"== pagar-bench quick demo on {args.task} ==")
+    out = Path(args.out)
+    print(f"== pagar-bench demo on {args.task}: {args.demos} expert demos -> PAGAR-GAIL reward -> fresh PPO ==")
     d = demos.load(args.task, episodes=args.demos)
     print(f"demonstrations: {d!r}, expert success {d.success_rate:.2f}, mean return {d.mean_return:.3f}")
     for policy in ("expert", "random"):
         print(f"{policy:>7}: {evaluate(policy, args.task, episodes=args.episodes)}")
+    if args.frames <= 0:
+        return 0
+    run = RunConfig(algo="pagar-gail", task=args.task, demos=args.demos, frames=args.frames,
+                    seed=args.seed, eval_every=max(args.frames // 4, 1), eval_episodes=20,
+                    final_eval_episodes=args.episodes)
+    record = train(run, out / "pagar-gail", progress=True)
+    final = record["final"]
+    print(f"PAGAR-GAIL protagonist after {record['frames']:,} frames ({record['protagonist_frames']:,} protagonist): "
+          f"success {final['success_rate']:.3f} [{final['ci_low']:.3f}, {final['ci_high']:.3f}]; "
+          f"reward saved to {out / 'pagar-gail' / 'reward'}")
+    if args.retrain_frames > 0:
+        again = retrain(out / "pagar-gail" / "reward", args.task, algo="ppo", frames=args.retrain_frames,
+                        seed=args.seed, eval_episodes=args.episodes, progress=True, out=out / "retrain-ppo")
+        f2 = again["final"]
+        print(f"fresh SB3 PPO trained only on the learned reward, {again['frames']:,} frames: "
+              f"success {f2['success_rate']:.3f} [{f2['ci_low']:.3f}, {f2['ci_high']:.3f}] under the task's predicate")
     return 0
 
 
@@ -201,10 +222,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_retrain)
 
     p = sub.add_parser("demo", help="quick end-to-end demo on a small task",
-                       description="Make demonstrations and evaluate the expert and a random policy.")
+                       description="Make demonstrations, learn a PAGAR-GAIL reward from them, save it, "
+                                   "train a fresh SB3 PPO on it through the wrapper; print success rates.")
     p.add_argument("--task", default="PAGAR/DoorKey-5x5-v0", help="task id (default PAGAR/DoorKey-5x5-v0)")
     p.add_argument("--demos", type=int, default=10, help="demonstration episodes (default 10)")
     p.add_argument("--episodes", type=int, default=100, help="held-out evaluation episodes (default 100)")
+    p.add_argument("--frames", type=int, default=100_000, help="PAGAR-GAIL frames, both policies (default 100000; 0: skip)")
+    p.add_argument("--retrain-frames", type=int, default=100_000, help="PPO frames on the learned reward (default 100000; 0: skip)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--out", default="runs/demo", help="where the run goes (default runs/demo)")
     p.set_defaults(func=_cmd_demo)
     return parser
 
