@@ -51,6 +51,21 @@ def temp_dir_beside(target: str | os.PathLike) -> Path:
     return Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
 
 
+@contextlib.contextmanager
+def atomic_dir(target: str | os.PathLike) -> Iterator[Path]:
+    """Yield a fresh directory beside ``target`` to fill; on success it replaces ``target``,
+    on failure it is removed and ``target`` is left as it was."""
+    target = Path(target)
+    tmp = temp_dir_beside(target)
+    try:
+        yield tmp
+        os.chmod(tmp, 0o755)  # mkdtemp makes 0700
+        replace_dir(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def replace_dir(src: Path, target: Path) -> None:
     """Move the finished directory ``src`` to ``target``, replacing a previous one there.
 

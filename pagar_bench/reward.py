@@ -30,7 +30,6 @@ import inspect
 import json
 import math
 import os
-import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -42,7 +41,7 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
-from pagar_bench.files import replace_dir, temp_dir_beside
+from pagar_bench.files import atomic_dir
 from pagar_bench.errors import CorruptFileError, PagarBenchError, SpaceMismatchError, UntrustedFileError
 from pagar_bench.networks import MINIGRID_HIDDEN, MLP, MUJOCO_HIDDEN, is_minigrid_view, make_encoder
 from pagar_bench.spaces import check_matches, describe
@@ -347,19 +346,13 @@ class LearnedReward(nn.Module):
         target.parent.mkdir(parents=True, exist_ok=True)
         text = json.dumps(self.config(), indent=2, allow_nan=False) + "\n"
         tensors = {k: v.detach().cpu().contiguous().clone() for k, v in self.state_dict().items()}
-        tmp = temp_dir_beside(target)
-        try:
+        with atomic_dir(target) as tmp:
             safetensors.torch.save_file(tensors, str(tmp / WEIGHTS_FILE), metadata={"format": FORMAT})
             with open(tmp / CONFIG_FILE, "w", encoding="utf-8") as f:
                 f.write(text)
             for name in (WEIGHTS_FILE, CONFIG_FILE):
                 with open(tmp / name, "rb") as f:
                     os.fsync(f.fileno())
-            os.chmod(tmp, 0o755)
-            replace_dir(tmp, target)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
         return target
 
     @classmethod

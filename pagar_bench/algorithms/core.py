@@ -32,7 +32,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from pagar_bench.demos import Demonstrations
 from pagar_bench.errors import PagarBenchError
-from pagar_bench.files import replace_dir, temp_dir_beside
+from pagar_bench.files import atomic_dir
 from pagar_bench.networks import policy_kwargs_for
 from pagar_bench.spaces import describe as describe_space
 from pagar_bench.tasks import spec, train_seed
@@ -501,8 +501,7 @@ class Learner:
 
         target = Path(directory)
         target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = temp_dir_beside(target)
-        try:
+        with atomic_dir(target) as tmp:
             self.reward.save(tmp / "reward")
             # clone: SB3 shares the features extractor between actor and critic, safetensors
             # refuses aliased tensors
@@ -524,12 +523,6 @@ class Learner:
                 "action_space": describe_space(self.task_spaces()[1]),
             }
             (tmp / "learner.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
-            replace_dir(tmp, target)
-        except BaseException:
-            import shutil
-
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
         return target
 
     @classmethod
