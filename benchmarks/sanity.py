@@ -29,7 +29,7 @@ RUNS = ROOT / "runs" / "sanity"
 PRESETS = {
     "bar": {
         "algos": ["pagar-gail", "pagar-vail", "gail", "vail", "iq-learn", "f-irl"],
-        "tasks": {"PAGAR/DoorKey-5x5-v0": 300_000, "PAGAR/InvertedPendulum-v0": 300_000},
+        "tasks": {"PAGAR/DoorKey-5x5-v0": 150_000, "PAGAR/InvertedPendulum-v0": 200_000},
         "demos": [10],
         "seeds": [0, 1, 2],
     },
