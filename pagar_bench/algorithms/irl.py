@@ -74,7 +74,7 @@ class GAILObjective(IRLObjective):
         if self.grad_penalty > 0 and expert["obs"].dtype.is_floating_point:
             gp = _gradient_penalty(self.reward, expert, agent)
             loss = loss + self.grad_penalty * gp
-            stats["grad_penalty"] = float(gp)
+            stats["grad_penalty"] = gp.item()
         return loss, stats
 
 
@@ -110,7 +110,7 @@ class VAILObjective(IRLObjective):
         kl = 0.5 * (kl_agent.mean() + kl_expert.mean())
         loss = bce + self.beta * (kl - self.info_constraint)
         # PAGAR's constraint J_IRL <= delta is on the discriminator's BCE: report it as irl_loss
-        return loss, {"irl_loss": float(bce), "kl": float(kl), "beta": self.beta,
+        return loss, {"irl_loss": bce.item(), "kl": kl.item(), "beta": self.beta,
                       "disc_agent_acc": float((agent_logits > 0).float().mean()),
                       "disc_expert_acc": float((expert_logits < 0).float().mean())}
 
