@@ -1,0 +1,138 @@
+"""Throughput, side by side in one run: raw env steps/s and training frames/s.
+
+Every measurement runs in a fresh process (one torch thread), one at a time, so its peak
+resident memory is its own and the two cores are not shared between measurements.
+
+- raw env steps/s with random actions (resets included): stock MiniGrid vs the PAGAR/
+  env, and their ratio; the same for InvertedPendulum;
+- training frames/s, every env interaction counted: plain SB3 PPO on the stock env (SB3's
+  MlpPolicy over minigrid's image, DummyVecEnv(8)), SB3 PPO on the PAGAR/ env with the
+  paper's encoder, and our GAIL and PAGAR-GAIL, each also as a ratio to the stock env's raw
+  step rate;
+- peak resident memory of each.
+
+    python benchmarks/throughput.py            # writes benchmarks/results/throughput.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import resource
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def raw_steps(env_id: str, steps: int) -> dict:
+    import gymnasium as gym
+
+    import pagar_bench  # noqa: F401
+    import minigrid  # noqa: F401
+
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(steps)]
+    start = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    elapsed = time.perf_counter() - start
+    return {"steps_per_s": steps / elapsed, "peak_mb": _peak_mb()}
+
+
+def sb3_ppo(env_id: str, frames: int, stock: bool) -> dict:
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import pagar_bench  # noqa: F401
+
+    torch.set_num_threads(1)
+    if stock:
+        from minigrid.wrappers import ImgObsWrapper
+
+        venv = DummyVecEnv([lambda: ImgObsWrapper(gym.make(env_id)) for _ in range(8)])
+        model = PPO("MlpPolicy", venv, n_steps=128, batch_size=256, n_epochs=4, device="cpu", seed=0)
+    else:
+        from pagar_bench.networks import policy_kwargs_for
+
+        venv = DummyVecEnv([lambda: gym.make(env_id) for _ in range(16)])
+        model = PPO("MlpPolicy", venv, n_steps=128, batch_size=256, n_epochs=4, learning_rate=1e-3,
+                    policy_kwargs=policy_kwargs_for(venv.observation_space, "PPO"), device="cpu", seed=0)
+    model.learn(2048)  # warm-up
+    start = time.perf_counter()
+    model.learn(frames, reset_num_timesteps=False)
+    elapsed = time.perf_counter() - start
+    return {"frames_per_s": frames / elapsed, "peak_mb": _peak_mb()}
+
+
+def learner(algo: str, task: str, frames: int) -> dict:
+    import torch
+
+    from pagar_bench.algorithms import learner_class
+
+    torch.set_num_threads(1)
+    lrn = learner_class(algo)(task, demos=10, seed=0)
+    lrn.learn(lrn.frames + 4096)  # warm-up
+    before = lrn.frames
+    start = time.perf_counter()
+    lrn.learn(before + frames)
+    elapsed = time.perf_counter() - start
+    return {"frames_per_s": (lrn.frames - before) / elapsed, "peak_mb": _peak_mb()}
+
+
+def _isolated(fn, *args) -> dict:
+    with mp.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
+        return pool.apply(fn, args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--raw-steps", type=int, default=30_000)
+    parser.add_argument("--frames", type=int, default=30_000, help="training frames per measurement")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "throughput.json")
+    args = parser.parse_args(argv)
+    from pagar_bench.files import write_json_atomic
+    from pagar_bench.provenance import git_commit, machine, versions
+
+    rows: dict[str, dict] = {}
+    plan = [
+        ("raw: stock MiniGrid-DoorKey-6x6-v0", raw_steps, ("MiniGrid-DoorKey-6x6-v0", args.raw_steps)),
+        ("raw: PAGAR/DoorKey-6x6-v0", raw_steps, ("PAGAR/DoorKey-6x6-v0", args.raw_steps)),
+        ("train: SB3 PPO, stock env", sb3_ppo, ("MiniGrid-DoorKey-6x6-v0", args.frames, True)),
+        ("train: SB3 PPO, PAGAR env", sb3_ppo, ("PAGAR/DoorKey-6x6-v0", args.frames, False)),
+        ("train: GAIL, PAGAR env", learner, ("gail", "PAGAR/DoorKey-6x6-v0", args.frames)),
+        ("train: PAGAR-GAIL, PAGAR env", learner, ("pagar-gail", "PAGAR/DoorKey-6x6-v0", args.frames)),
+        ("raw: stock InvertedPendulum-v5", raw_steps, ("InvertedPendulum-v5", args.raw_steps)),
+        ("raw: PAGAR/InvertedPendulum-v0", raw_steps, ("PAGAR/InvertedPendulum-v0", args.raw_steps)),
+        ("train: GAIL, PAGAR/InvertedPendulum-v0", learner, ("gail", "PAGAR/InvertedPendulum-v0", args.frames)),
+        ("train: PAGAR-GAIL, PAGAR/InvertedPendulum-v0", learner, ("pagar-gail", "PAGAR/InvertedPendulum-v0", args.frames)),
+    ]
+    for name, fn, fargs in plan:
+        rows[name] = _isolated(fn, *fargs)
+        print(f"{name:48s} {rows[name]}", flush=True)
+    stock = rows["raw: stock MiniGrid-DoorKey-6x6-v0"]["steps_per_s"]
+    stock_pend = rows["raw: stock InvertedPendulum-v5"]["steps_per_s"]
+    print(f"\n{'measurement':48s} {'per second':>12s} {'/ stock raw':>12s} {'peak MB':>9s}")
+    for name, r in rows.items():
+        rate = r.get("steps_per_s", r.get("frames_per_s"))
+        ref = stock_pend if "Pendulum" in name else stock
+        r["ratio_to_stock_raw"] = rate / ref
+        print(f"{name:48s} {rate:12,.0f} {rate / ref:11.2f}x {r['peak_mb']:9.0f}")
+    write_json_atomic(args.out, {"benchmark": "throughput", "rows": rows, "config": vars(args) | {"out": str(args.out)},
+                                 "versions": versions(), "git_commit": git_commit(), "machine": machine()})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
