@@ -103,7 +103,7 @@ def test_vail_beta_dual_update_is_projected_ascent():
 
 
 def test_pagar_multiplier_follows_dual_ascent_and_stays_in_bounds():
-    learner = PAGAR(TASK, demos=2, seed=0, **TINY, delta=1.2)
+    learner = PAGAR(TASK, demos=2, seed=0, **TINY, delta=1.2, c_min=1e-8)
     before = learner.log_c
     learner.learn(128)  # one iteration: 64 protagonist + 64 antagonist frames
     irl_loss = learner.metrics["reward/irl_loss"]
@@ -111,9 +111,13 @@ def test_pagar_multiplier_follows_dual_ascent_and_stays_in_bounds():
     fixed = PAGAR(TASK, demos=2, seed=0, **TINY, adaptive=False, multiplier=0.5)
     fixed.learn(128)
     assert fixed.multiplier == pytest.approx(0.5)
-    capped = PAGAR(TASK, demos=2, seed=0, **TINY, c_max=2e-3)
+    capped = PAGAR(TASK, demos=2, seed=0, **TINY, c_min=1e-4, c_max=2e-3)
     capped.learn(128 * 3)
     assert capped.multiplier <= 2e-3 + 1e-12
+    floored = PAGAR(TASK, demos=2, seed=0, **TINY, delta=0.0, c_min=0.05)  # delta 0: c only shrinks
+    assert floored.multiplier == pytest.approx(0.05)  # the floor wins over a smaller c_0
+    floored.learn(128 * 3)
+    assert floored.multiplier == pytest.approx(0.05)
 
 
 @pytest.mark.parametrize("algo", ["gail", "vail", "pagar-gail", "pagar-vail"])

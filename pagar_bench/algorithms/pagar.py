@@ -24,7 +24,13 @@ Decisions beyond ALGORITHMS.md:
 - importance ratios in the regret are detached and clamped into [0, ``ratio_clip``] so a
   single sample where one policy is near zero cannot dominate a batch;
 - log c is kept within [log ``c_min``, log ``c_max``] (the dual ascent is otherwise
-  unbounded while J_IRL stays under delta);
+  unbounded while J_IRL stays under delta). The floor c_min = 1e-2 is ours: the
+  discriminator never sees the protagonist's samples (antagonist against expert), so the
+  regret term is the only thing that keeps the reward honest on them. Once the antagonist
+  matches the expert, J_IRL sits near chance (1.386 > delta), c decays geometrically, and
+  with c at 1e-6 we saw the protagonist drift into states where the reward was
+  meaningless and collapse (DoorKey-5x5, seed 2: success 1.0 -> 0.01 late in training);
+  with the floor at 1e-2 the same seed stayed at 0.97;
 - the slack terms C alpha^2 max|r| of the two bounds count in the regret's value but not
   in its gradient (``regret_slack_grad=False``): their gradient falls on the one sample of
   each batch with the largest |r|, with weight C alpha^2 (about 140 at alpha = 0.6 and
@@ -60,7 +66,7 @@ class PAGARConfig(AdversarialConfig):
     multiplier: float = 1e-3  # c_0
     delta: float = 1.2  # bound on J_IRL: under GAIL's chance level 2 ln 2 = 1.386
     adaptive: bool = True  # False: c stays at `multiplier`
-    c_min: float = 1e-6
+    c_min: float = 1e-2  # floor of c (see module doc); wins over a smaller c_0
     c_max: float = 1e2
     ratio_clip: float = 20.0
     off_policy_term: bool = True  # protagonist also learns from B_A (ratio pi_P / pi_A)
@@ -151,7 +157,8 @@ class PAGAR(Learner):
             self.irl = make_irl(c.irl, spaces_, c, self.algo, self.task.id)
         self.reward_optimizer = torch.optim.Adam(self.irl.reward.parameters(), lr=c.reward_lr)
         self.expert = ExpertBuffer(self.demos) if self.demos is not None else None
-        self.log_c = math.log(c.multiplier)
+        self.log_c = math.log(c.multiplier) if not c.adaptive else \
+            min(math.log(c.c_max), max(math.log(c.c_min), math.log(c.multiplier)))
 
     @property
     def multiplier(self) -> float:
