@@ -6,7 +6,7 @@
 Trains ``FIRL`` with its default config (``--set`` overrides fields of FIRLConfig), and at
 every ``--every`` frames evaluates the policy on 50 held-out episodes, stochastic actions
 (``evaluate(policy, task, episodes=50, deterministic=False)``). The bar is >= 0.9 success.
-Prints the table and writes it as JSON, atomically (temp file + ``os.replace``).
+Prints the table and writes it as JSON, atomically, with versions, commit and machine.
 """
 
 from __future__ import annotations
@@ -14,9 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import platform
-import tempfile
+import math
 import time
 from pathlib import Path
 
@@ -25,6 +23,8 @@ import torch
 import pagar_bench  # noqa: F401  (registers the PAGAR/* ids)
 from pagar_bench.acceptance import evaluate
 from pagar_bench.algorithms.f_irl import FIRL
+from pagar_bench.files import write_json_atomic
+from pagar_bench.provenance import git_commit, machine, versions
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "f_irl_check.json"
 TASK = "PAGAR/DoorKey-5x5-v0"
@@ -37,15 +37,6 @@ def parse_override(text: str) -> tuple[str, object]:
         return name, json.loads(raw)
     except json.JSONDecodeError:
         return name, raw
-
-
-def write_json_atomic(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def main() -> None:
@@ -64,7 +55,8 @@ def main() -> None:
     learner = FIRL(TASK, demos=args.demos, seed=args.seed, **overrides)
     rows: list[dict] = []
     start = time.perf_counter()
-    header = f"{'frames':>8} {'success':>8} {'95% CI':>14} {'mean len':>9} {'train succ':>10} {'J (BCE)':>8} {'wall s':>7}"
+    header = (f"{'frames':>8} {'success':>8} {'95% CI':>14} {'mean len':>9} {'train succ':>10} {'J_IRL':>8} "
+              f"{'wall s':>7}")
     print(header)
     print("-" * len(header))
 
@@ -72,12 +64,13 @@ def main() -> None:
         result = evaluate(l.policy, TASK, episodes=args.episodes, deterministic=False)
         row = {"frames": l.frames, "success_rate": result.success_rate, "ci_low": result.ci_low,
                "ci_high": result.ci_high, "mean_length": result.mean_length,
-               "train_success_rate": l.metrics.get("train/success_rate", float("nan")),
-               "irl_loss": l.metrics.get("reward/irl_loss", float("nan")),
+               "train_success_rate": l.metrics.get("train/success_rate"),  # None: no episode ended
+               "irl_loss": l.metrics.get("reward/irl_loss"),
                "wall_s": time.perf_counter() - start}
         rows.append(row)
+        shown = {k: math.nan if row[k] is None else row[k] for k in ("train_success_rate", "irl_loss")}
         print(f"{row['frames']:>8d} {row['success_rate']:>8.2f} [{row['ci_low']:.2f}, {row['ci_high']:.2f}] "
-              f"{row['mean_length']:>9.1f} {row['train_success_rate']:>10.2f} {row['irl_loss']:>8.3f} "
+              f"{row['mean_length']:>9.1f} {shown['train_success_rate']:>10.2f} {shown['irl_loss']:>8.3f} "
               f"{row['wall_s']:>7.0f}", flush=True)
 
     learner.learn(args.frames, checkpoint_every=args.every, on_checkpoint=checkpoint)
@@ -92,8 +85,9 @@ def main() -> None:
         "bar": 0.9,
         "passed": bool(rows and rows[-1]["success_rate"] >= 0.9),
         "wall_time_s": time.perf_counter() - start,
-        "versions": {"pagar-bench": pagar_bench.__version__, "torch": torch.__version__,
-                     "python": platform.python_version()},
+        "versions": versions(),
+        "commit": git_commit(),
+        "machine": machine(),
     }
     write_json_atomic(args.out, payload)
     print(f"wrote {args.out}")
