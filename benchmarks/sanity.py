@@ -93,6 +93,50 @@ def table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def plot(records: list[dict], path: Path) -> None:
+    """Held-out success against frames: one column per (task, demos), mean over seeds with
+    the min-max band; top row all env frames, bottom row protagonist frames only."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker
+
+    panels = sorted({(r["task"], r["demos"]["episodes"]) for r in records})
+    if not panels:
+        return
+    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.4), squeeze=False, sharey=True)
+    algos = sorted({r["algo"] for r in records})
+    colors = {a: f"C{i}" for i, a in enumerate(algos)}
+    for col, (task, n_demos) in enumerate(panels):
+        for algo in algos:
+            rs = [r for r in records if r["task"] == task and r["algo"] == algo and r["demos"]["episodes"] == n_demos]
+            if not rs:
+                continue
+            length = min(len(r["curve"]) for r in rs)
+            ys = np.array([[p["success_rate"] for p in r["curve"][:length]] for r in rs])
+            for row, key in enumerate(("frames", "protagonist_frames")):
+                xs = np.array([p[key] for p in rs[0]["curve"][:length]])
+                ax = axes[row][col]
+                ax.plot(xs, ys.mean(0), color=colors[algo], label=f"{algo} ({len(rs)} seeds)")
+                ax.fill_between(xs, ys.min(0), ys.max(0), color=colors[algo], alpha=0.15)
+        for row in (0, 1):
+            axes[row][col].xaxis.set_major_formatter(
+                matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}k"))
+        axes[0][col].set_title(f"{task.split('/')[-1]}, {n_demos} demo{'s' if n_demos > 1 else ''}")
+        axes[0][col].set_xlabel("env frames (all policies)")
+        axes[1][col].set_xlabel("protagonist frames")
+    for row in axes:
+        row[0].set_ylabel("held-out success rate")
+    axes[0][0].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    from pagar_bench.files import atomic_file
+
+    with atomic_file(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=90, metadata={"Software": None})
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--preset", choices=list(PRESETS), default="bar")
@@ -125,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     records = [r for r in load_records() if r["task"] in preset["tasks"] and r["algo"] in algos]
     text = table(records)
     print(text)
+    plot(records, ROOT / "benchmarks" / "results" / f"sanity_{args.preset}.png")
     from pagar_bench.files import write_json_atomic
 
     write_json_atomic(ROOT / "benchmarks" / "results" / f"sanity_{args.preset}.json",

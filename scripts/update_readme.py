@@ -7,6 +7,7 @@ by a script in ``benchmarks/``; this fills the blocks between
     python benchmarks/experts_minigrid.py
     python benchmarks/experts_continuous.py
     python benchmarks/view_equivalence.py
+    python benchmarks/sanity.py && python benchmarks/sanity.py --preset doorkey6
     python scripts/update_readme.py
 """
 
@@ -62,7 +63,23 @@ def table_view() -> str:
             f"(load {v['machine']['load_avg_1min']:.1f}); produced by `python benchmarks/view_equivalence.py`.")
 
 
-TABLES = {"experts": table_experts, "view": table_view}
+def _sanity(preset: str, command: str) -> str:
+    data = _load(f"sanity_{preset}.json")
+    if not data:
+        return f"_no recorded runs yet: `{command}`_"
+    plot = f"\n\n![held-out success against frames](benchmarks/results/sanity_{preset}.png)" \
+        if (RESULTS / f"sanity_{preset}.png").is_file() else ""
+    return (data["table_markdown"] + f"\n\nSuccess = held-out success rate (30 episodes per checkpoint, 100 at the end, "
+            f"actions sampled from the policy), mean over seeds. Produced by `{command}`; one JSON record per run "
+            f"in `benchmarks/results/sanity/`." + plot)
+
+
+TABLES = {
+    "experts": table_experts,
+    "view": table_view,
+    "sanity_bar": lambda: _sanity("bar", "python benchmarks/sanity.py"),
+    "sanity_doorkey6": lambda: _sanity("doorkey6", "python benchmarks/sanity.py --preset doorkey6"),
+}
 
 
 def main() -> int:
