@@ -450,7 +450,8 @@ class FIRL(Learner):
         return self.model
 
     def _modules(self):
-        return {"policy": self.model.policy, "reward": self.irl.reward, "classifier": self.irl.classifier}
+        # the reward is saved and restored by the base class (reward/)
+        return {"policy": self.model.policy, "classifier": self.irl.classifier}
 
     def _extra_state(self):
         return {"return_scaler": self.scaler.state()}
