@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -281,6 +282,40 @@ def compute_gae(rollout: Rollout, rewards: torch.Tensor, gamma: float, lam: floa
     rollout.rewards = rewards
     rollout.advantages = adv
     rollout.returns = adv + rollout.values
+
+
+class ReturnScaler:
+    """PPO's reward scaling (as SB3's ``VecNormalize(norm_reward=True)``): rewards divided by
+    the running standard deviation of the discounted return. A positive scale leaves the
+    optimal policy unchanged; it keeps the critic's targets O(1) whatever the reward's scale."""
+
+    def __init__(self, n_envs: int, gamma: float, eps: float = 1e-8):
+        self.gamma, self.eps = gamma, eps
+        self.returns = torch.zeros(n_envs, dtype=torch.float64)
+        self.mean, self.var, self.count = 0.0, 1.0, 1e-4
+
+    def __call__(self, rewards: torch.Tensor, dones: torch.Tensor) -> torch.Tensor:
+        seen = []
+        for t in range(rewards.shape[0]):
+            self.returns = self.returns * self.gamma + rewards[t].double()
+            seen.append(self.returns.clone())
+            self.returns[dones[t]] = 0.0
+        batch = torch.cat(seen)
+        n, mean, var = batch.numel(), float(batch.mean()), float(batch.var(unbiased=False))
+        total = self.count + n
+        delta = mean - self.mean
+        # Chan et al.'s parallel update of the running mean and variance
+        self.var = (self.var * self.count + var * n + delta**2 * self.count * n / total) / total
+        self.mean += delta * n / total
+        self.count = total
+        return rewards / math.sqrt(self.var + self.eps)
+
+    def state(self) -> dict[str, Any]:
+        return {"mean": self.mean, "var": self.var, "count": self.count, "returns": self.returns.tolist()}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.mean, self.var, self.count = float(state["mean"]), float(state["var"]), float(state["count"])
+        self.returns = torch.tensor(state["returns"], dtype=torch.float64)
 
 
 def ppo_update(

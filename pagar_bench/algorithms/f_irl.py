@@ -59,8 +59,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from pagar_bench.algorithms.core import ExpertBuffer, Learner, PPOConfig, RolloutCollector, compute_gae, \
-    make_actor_critic, make_vec_env, ppo_update, segment_ids
+from pagar_bench.algorithms.core import ExpertBuffer, Learner, PPOConfig, ReturnScaler, RolloutCollector, \
+    compute_gae, make_actor_critic, make_vec_env, ppo_update, segment_ids
 from pagar_bench.algorithms.gail import rollout_batch, score
 from pagar_bench.algorithms.irl import IRLObjective
 from pagar_bench.errors import PagarBenchError
@@ -337,40 +337,6 @@ def make_firl_objective(spaces_: tuple, config: Any, algorithm: str, task_id: st
 
 # ---------------------------------------------------------------------------------------
 # the learner
-
-
-class ReturnScaler:
-    """PPO's reward scaling (as SB3's ``VecNormalize(norm_reward=True)``): rewards divided by
-    the running standard deviation of the discounted return. A positive scale leaves the
-    optimal policy unchanged; it keeps the critic's targets O(1) whatever the reward's scale."""
-
-    def __init__(self, n_envs: int, gamma: float, eps: float = 1e-8):
-        self.gamma, self.eps = gamma, eps
-        self.returns = torch.zeros(n_envs, dtype=torch.float64)
-        self.mean, self.var, self.count = 0.0, 1.0, 1e-4
-
-    def __call__(self, rewards: torch.Tensor, dones: torch.Tensor) -> torch.Tensor:
-        seen = []
-        for t in range(rewards.shape[0]):
-            self.returns = self.returns * self.gamma + rewards[t].double()
-            seen.append(self.returns.clone())
-            self.returns[dones[t]] = 0.0
-        batch = torch.cat(seen)
-        n, mean, var = batch.numel(), float(batch.mean()), float(batch.var(unbiased=False))
-        total = self.count + n
-        delta = mean - self.mean
-        # Chan et al.'s parallel update of the running mean and variance
-        self.var = (self.var * self.count + var * n + delta**2 * self.count * n / total) / total
-        self.mean += delta * n / total
-        self.count = total
-        return rewards / math.sqrt(self.var + self.eps)
-
-    def state(self) -> dict[str, Any]:
-        return {"mean": self.mean, "var": self.var, "count": self.count, "returns": self.returns.tolist()}
-
-    def load_state(self, state: dict[str, Any]) -> None:
-        self.mean, self.var, self.count = float(state["mean"]), float(state["var"]), float(state["count"])
-        self.returns = torch.tensor(state["returns"], dtype=torch.float64)
 
 
 class FIRL(Learner):

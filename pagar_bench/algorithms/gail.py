@@ -20,8 +20,8 @@ from typing import Any, ClassVar
 
 import torch
 
-from pagar_bench.algorithms.core import ExpertBuffer, Learner, PPOConfig, RolloutCollector, compute_gae, \
-    make_actor_critic, make_vec_env, ppo_update
+from pagar_bench.algorithms.core import ExpertBuffer, Learner, PPOConfig, ReturnScaler, RolloutCollector, \
+    compute_gae, make_actor_critic, make_vec_env, ppo_update
 from pagar_bench.algorithms.irl import GAILObjective, IRLObjective, VAILObjective
 from pagar_bench.reward import LearnedReward, make_reward
 from pagar_bench.tasks.spec import TaskSpec
@@ -37,6 +37,7 @@ class AdversarialConfig(PPOConfig):
     transform: str = "log(1-D)-log(D)"
     grad_penalty: float = 0.0
     reward_clip: float = 10.0
+    normalize_reward: bool = False  # PPO sees r / std(discounted return) (the learned reward stays r)
     # VAIL's bottleneck
     bottleneck: int = 32
     info_constraint: float = 0.5
@@ -126,13 +127,17 @@ class GAIL(Learner):
                             self.algo, self.task.id)
         self.reward_optimizer = torch.optim.Adam(self.irl.reward.parameters(), lr=c.reward_lr)
         self.expert = ExpertBuffer(self.demos) if self.demos is not None else None
+        self.scaler = ReturnScaler(c.n_envs, c.gamma)
 
     def _iteration(self) -> dict[str, float]:
         c = self.config
         rollout = self.collector.collect(c.n_steps)
         disc = reward_steps(self.irl, self.reward_optimizer, self.expert, rollout_batch(rollout), c, self.generator)
         rewards = score(self.irl.reward, rollout)
-        compute_gae(rollout, rewards, c.gamma, c.gae_lambda)
+        policy_rewards = rewards
+        if c.normalize_reward:
+            policy_rewards = self.scaler(rewards.reshape(rollout.n_steps, -1), rollout.terminated | rollout.truncated)
+        compute_gae(rollout, policy_rewards, c.gamma, c.gae_lambda)
         ppo = ppo_update(self.model.policy, [(rollout, True)], c, self.generator)
         metrics = {f"reward/{k}": v for k, v in disc.items()}
         metrics.update({f"policy/{k}": v for k, v in ppo.items()})
@@ -155,10 +160,12 @@ class GAIL(Learner):
         return {"policy": self.model.policy}
 
     def _extra_state(self):
-        return {"irl": self.irl.state()}
+        return {"irl": self.irl.state(), "return_scaler": self.scaler.state()}
 
     def _load_extra_state(self, state):
         self.irl.load_state(state.get("irl", {}))
+        if "return_scaler" in state:
+            self.scaler.load_state(state["return_scaler"])
 
 
 class VAIL(GAIL):

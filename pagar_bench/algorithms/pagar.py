@@ -50,8 +50,8 @@ from typing import Any, ClassVar
 import torch
 from gymnasium import spaces
 
-from pagar_bench.algorithms.core import ExpertBuffer, Learner, RolloutCollector, compute_gae, make_actor_critic, \
-    make_vec_env, ppo_update
+from pagar_bench.algorithms.core import ExpertBuffer, Learner, ReturnScaler, RolloutCollector, compute_gae, \
+    make_actor_critic, make_vec_env, ppo_update
 from pagar_bench.algorithms.gail import AdversarialConfig, make_irl, reward_steps, rollout_batch, score
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.reward import LearnedReward
@@ -77,6 +77,8 @@ class PAGARConfig(AdversarialConfig):
     @classmethod
     def for_task(cls, task: TaskSpec, **overrides: Any) -> "PAGARConfig":
         base = AdversarialConfig.for_task(task).__dict__.copy()
+        # f-IRL's reward has no fixed scale (it drifts to the clamp): PPO needs it scaled
+        base["normalize_reward"] = overrides.get("irl") == "firl"
         base.update(overrides)
         return cls(**base)
 
@@ -157,6 +159,8 @@ class PAGAR(Learner):
             self.irl = make_irl(c.irl, spaces_, c, self.algo, self.task.id)
         self.reward_optimizer = torch.optim.Adam(self.irl.reward.parameters(), lr=c.reward_lr)
         self.expert = ExpertBuffer(self.demos) if self.demos is not None else None
+        self.scaler_p = ReturnScaler(c.n_envs, c.gamma)
+        self.scaler_a = ReturnScaler(c.n_envs, c.gamma)
         self.log_c = math.log(c.multiplier) if not c.adaptive else \
             min(math.log(c.c_max), max(math.log(c.c_min), math.log(c.multiplier)))
 
@@ -169,8 +173,11 @@ class PAGAR(Learner):
         # 1. roll out pi_P, then pi_A, under the current reward
         roll_p = self.collector_p.collect(c.n_steps)
         roll_a = self.collector_a.collect(c.n_steps)
-        rewards_p = score(self.irl.reward, roll_p)
+        rewards_p = raw_p = score(self.irl.reward, roll_p)
         rewards_a = score(self.irl.reward, roll_a)
+        if c.normalize_reward:
+            rewards_p = self.scaler_p(rewards_p.reshape(roll_p.n_steps, -1), roll_p.terminated | roll_p.truncated)
+            rewards_a = self.scaler_a(rewards_a.reshape(roll_a.n_steps, -1), roll_a.terminated | roll_a.truncated)
         compute_gae(roll_p, rewards_p, c.gamma, c.gae_lambda)
         compute_gae(roll_a, rewards_a, c.gamma, c.gae_lambda)
         # 2. protagonist: PPO on B_P + off-policy clipped term on B_A (ratio pi_P / pi_A)
@@ -184,7 +191,7 @@ class PAGAR(Learner):
         metrics = {f"reward/{k}": v for k, v in stats.items()}
         metrics.update({f"protagonist/{k}": v for k, v in ppo_p.items()})
         metrics.update({f"antagonist/{k}": v for k, v in ppo_a.items()})
-        metrics["reward/mean_learned_reward"] = float(rewards_p.mean())
+        metrics["reward/mean_learned_reward"] = float(raw_p.mean())
         metrics.update(self.collector_p.stats.drain())
         metrics.update({k.replace("train/", "train_antagonist/"): v for k, v in self.collector_a.stats.drain().items()})
         return metrics
@@ -237,11 +244,15 @@ class PAGAR(Learner):
         return {"protagonist": self.protagonist.policy, "antagonist": self.antagonist.policy}
 
     def _extra_state(self):
-        return {"log_c": self.log_c, "irl": self.irl.state()}
+        return {"log_c": self.log_c, "irl": self.irl.state(),
+                "return_scalers": [self.scaler_p.state(), self.scaler_a.state()]}
 
     def _load_extra_state(self, state):
         self.log_c = float(state.get("log_c", self.log_c))
         self.irl.load_state(state.get("irl", {}))
+        if "return_scalers" in state:
+            self.scaler_p.load_state(state["return_scalers"][0])
+            self.scaler_a.load_state(state["return_scalers"][1])
 
 
 def _policy_actions(policy, actions: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,494 @@
+"""IQ-Learn (Garg et al., 2021): inverse soft-Q learning, no adversary, no explicit reward.
+
+One Q-function is learned; the reward is implicit, r(s, a, s') = Q(s, a) - gamma (1 - d) V(s'),
+and the policy is Q's soft-greedy policy. Each env step: act with the policy in the envs,
+store the transition in the online replay, then ``gradient_steps`` steps on the chi^2
+"value" objective over a batch of ``batch_size`` expert plus ``batch_size`` online
+transitions (ALGORITHMS.md, IQ-Learn):
+
+    J(Q) = -E_E[ Q(s,a) - gamma (1-d) V(s') ] + E_{E u pi}[ V(s) - gamma (1-d) V(s') ]
+           + 1/(4 alpha_chi) E_{E u pi}[ (Q(s,a) - gamma (1-d) V(s'))^2 ]
+
+with d true termination only: a time-limit truncation bootstraps V(s') from the final
+observation SB3 keeps in ``infos[i]["terminal_observation"]``.
+
+- Discrete actions (MiniGrid): Q(s, .) over the paper's encoder, V(s) = alpha logsumexp(Q(s, .)/alpha),
+  pi = softmax(Q/alpha). The Q-network *is* the exported reward (``"soft-q"`` kind).
+- Box actions (MuJoCo): a SAC actor pi (tanh Gaussian) and Q(s, a);
+  V(s) = Q(s, a~pi) - alpha log pi(a|s); the actor maximises E[Q(s, a~pi) - alpha log pi] on
+  expert and online states. Q and the actor together are the exported reward
+  (``"soft-q-continuous"`` kind).
+
+Decisions beyond ALGORITHMS.md, checked against the authors' code (github.com/Div99/IQ-Learn,
+``train_iq.py``, ``iq.py``, ``conf/``):
+- Target network: on. The authors' discrete runs (``agent=softq``) default to ``use_target: False``:
+  V(s') from the online Q *with* its gradient, the objective exactly as derived (J is
+  concave in Q). Their MuJoCo runs use a target critic with soft updates (tau 0.005 every
+  update). On DoorKey-5x5 with 10 demos the online-gradient version learnt in 5k frames but
+  then drifted on one seed of three (held-out success 0.96 -> 0.90 -> 0.70 at 5k/25k/50k
+  frames); with the soft-updated target that seed stayed at 1.00 (``benchmarks/iq_learn_check.py``).
+  So both families use the target, tau 0.005 every update; ``use_target=False`` gives the
+  authors' discrete setting.
+- The chi^2 term is on expert *and* online samples (their ``method.regularize=True``), using
+  the stored online actions as written in ALGORITHMS.md (their code uses a fresh policy
+  action for the online half).
+- Expert samples always score their own actions; the replay of the online policy holds
+  ``buffer_size`` transitions (FIFO); learning starts once it holds ``learning_starts``.
+  The replay is not saved with the learner: a loaded learner refills it before updating.
+- ``.policy`` is an SB3 model that runs our networks (the modules are shared, never copied):
+  a ``DQN`` whose policy samples softmax(Q/alpha) on ``predict(deterministic=False)`` (SB3's
+  DQN would act greedily there, its epsilon being 0 outside ``learn``) and acts greedily on
+  ``deterministic=True``; for Box actions a ``SAC`` model whose actor and single critic are
+  ours. Sampling uses torch's global RNG.
+- The continuous actor uses SB3's log-std clamp [-20, 2] (the authors squash to [-5, 2])
+  so SB3's SAC runs it unchanged.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any, Callable, ClassVar, Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3 import DQN, SAC
+from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
+from torch import nn
+
+from pagar_bench.algorithms.core import EpisodeStats, ExpertBuffer, Learner, make_vec_env
+from pagar_bench.errors import PagarBenchError
+from pagar_bench.networks import MiniGridFeaturesExtractor, policy_kwargs_for
+from pagar_bench.reward import ACTIVATIONS, ContinuousSoftQReward, LearnedReward, SoftQReward, make_reward
+from pagar_bench.tasks.spec import TaskSpec
+
+
+@dataclass
+class IQLearnConfig:
+    """IQ-Learn's settings. The defaults are the authors' (``conf/agent/softq.yaml``,
+    ``conf/config.yaml``, ``scripts/run_mujoco.sh``) unless a comment says otherwise;
+    :meth:`for_task` picks the MiniGrid (discrete) or MuJoCo (continuous) set.
+
+    Attributes:
+        n_envs: parallel envs the policy acts in (each env step is one frame).
+        buffer_size: capacity of the online replay.
+        learning_starts: online transitions to collect before the first update.
+        batch_size: transitions drawn from *each* of the expert data and the online replay.
+        train_freq: vec-env steps per iteration.
+        gradient_steps: updates of Q (and the actor) per iteration.
+        lr: learning rate of Q (Adam).
+        actor_lr: learning rate of the SAC actor (Box actions only).
+        gamma: discount of the soft Bellman operator.
+        alpha: entropy temperature (fixed).
+        alpha_chi: weight of the chi^2 regulariser, 1/(4 alpha_chi) E[r^2].
+        use_target: V(s') from a target network (no gradient) instead of the online Q.
+        tau: soft update of the target, theta' <- tau theta + (1 - tau) theta' (1.0: hard copy).
+        target_update_interval: updates between target updates.
+        hidden: hidden sizes of Q (and actor); ``None``: the paper's heads (64 on the MiniGrid
+            encoder, 100, 100 on flat observations).
+        activation: ``"tanh"``, ``"relu"`` or ``"elu"``.
+        reward_clip: the exported reward is clamped into [-reward_clip, reward_clip].
+        value_samples: actions per state when the exported continuous reward estimates V(s').
+    """
+
+    n_envs: int = 1
+    buffer_size: int = 100_000  # the authors' discrete runs keep 25k online transitions
+    learning_starts: int = 1280
+    batch_size: int = 32
+    train_freq: int = 1
+    gradient_steps: int = 1
+    lr: float = 1e-4
+    actor_lr: float = 3e-5
+    gamma: float = 0.99
+    alpha: float = 0.01
+    alpha_chi: float = 0.5
+    use_target: bool = True  # the authors' discrete runs: False (see the module docstring)
+    tau: float = 0.005
+    target_update_interval: int = 1
+    hidden: Sequence[int] | None = None
+    activation: str = "tanh"
+    reward_clip: float = 10.0
+    value_samples: int = 16
+
+    @classmethod
+    def for_task(cls, task: TaskSpec, **overrides: Any) -> "IQLearnConfig":
+        """The settings for the task's family: discrete MiniGrid, or continuous MuJoCo and others."""
+        base: dict[str, Any] = {}
+        if task.family != "minigrid":
+            # SAC agent of the authors' MuJoCo runs: batch 256 + 256, critic lr 3e-4, actor lr
+            # 3e-5, target critic with soft updates every step, 256x2 ReLU networks, 500k replay
+            base = dict(buffer_size=500_000, batch_size=256, lr=3e-4, actor_lr=3e-5, hidden=(256, 256),
+                        activation="relu")
+        base.update(overrides)
+        return cls(**base)
+
+    def __post_init__(self) -> None:
+        for name in ("n_envs", "buffer_size", "batch_size", "train_freq", "target_update_interval",
+                     "value_samples"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+                raise PagarBenchError(f"IQLearnConfig.{name} must be a positive integer, got {value!r}")
+        if not isinstance(self.gradient_steps, int) or self.gradient_steps < 0:
+            raise PagarBenchError(f"IQLearnConfig.gradient_steps must be an integer >= 0, got {self.gradient_steps!r}")
+        for name in ("lr", "actor_lr", "alpha", "alpha_chi", "reward_clip"):
+            if not float(getattr(self, name)) > 0:
+                raise PagarBenchError(f"IQLearnConfig.{name} must be positive, got {getattr(self, name)!r}")
+        if not 0.0 <= self.gamma <= 1.0 or not 0.0 < self.tau <= 1.0:
+            raise PagarBenchError(
+                f"IQLearnConfig needs gamma in [0, 1] and tau in (0, 1], got {self.gamma}, {self.tau}")
+        if self.activation not in ACTIVATIONS:
+            raise PagarBenchError(f"unknown activation {self.activation!r}; choose one of {', '.join(ACTIVATIONS)}")
+        if self.hidden is not None:
+            # the CLI's --set hidden=256,256 arrives as a string
+            sizes = self.hidden.split(",") if isinstance(self.hidden, str) else self.hidden
+            try:
+                self.hidden = tuple(int(h) for h in sizes)
+            except (TypeError, ValueError):
+                raise PagarBenchError(
+                    f"IQLearnConfig.hidden must be layer sizes like 256,256, got {self.hidden!r}") from None
+
+
+# ---------------------------------------------------------------------------------------
+# the objective
+
+
+def iq_loss(q_sa: torch.Tensor, v_s: torch.Tensor, v_next: torch.Tensor, terminated: torch.Tensor,
+            is_expert: torch.Tensor, gamma: float, alpha_chi: float) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """IQ-Learn's chi^2 "value" objective on a mixed batch, to minimise.
+
+    All inputs are ``(batch,)``: Q(s, a), V(s), V(s') (already detached when it comes from
+    a target network), true termination, and whether each row is an expert transition.
+    Returns the loss and its terms (tensors, for logging).
+    """
+    # gamma (1 - d) V(s'): d is termination only, a truncated step bootstraps
+    y = gamma * (1.0 - terminated.float()) * v_next
+    # implicit reward r = Q(s, a) - gamma (1 - d) V(s')
+    r = q_sa - y
+    # -E_E[Q(s, a) - gamma (1 - d) V(s')]
+    softq = -r[is_expert].mean()
+    # E_{E u pi}[V(s) - gamma (1 - d) V(s')]
+    value = (v_s - y).mean()
+    # 1/(4 alpha_chi) E_{E u pi}[r^2]
+    chi2 = r.pow(2).mean() / (4.0 * alpha_chi)
+    loss = softq + value + chi2
+    terms = {"softq_loss": softq, "value_loss": value, "chi2_loss": chi2,
+             "expert_reward": r[is_expert].mean(), "policy_reward": r[~is_expert].mean()}
+    return loss, terms
+
+
+def soft_value(q: torch.Tensor, alpha: float) -> torch.Tensor:
+    """V(s) = alpha logsumexp(Q(s, .) / alpha) of ``(batch, n_actions)`` Q-values."""
+    return alpha * torch.logsumexp(q / alpha, dim=-1)
+
+
+def discrete_iq_loss(q_fn: Callable[[torch.Tensor], torch.Tensor],
+                     target_q_fn: Callable[[torch.Tensor], torch.Tensor] | None,
+                     batch: dict[str, torch.Tensor], is_expert: torch.Tensor, *, alpha: float, gamma: float,
+                     alpha_chi: float) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """:func:`iq_loss` for discrete actions: ``q_fn(obs)`` gives Q(s, .); V(s') comes from
+    ``target_q_fn`` without gradient, or from ``q_fn`` with it when ``target_q_fn`` is None."""
+    n = batch["obs"].shape[0]
+    if target_q_fn is None:
+        # one forward pass over s and s' (the gradient flows through both)
+        q_both = q_fn(torch.cat([batch["obs"], batch["next_obs"]]))
+        q, q_next = q_both[:n], q_both[n:]
+    else:
+        q = q_fn(batch["obs"])
+        with torch.no_grad():
+            q_next = target_q_fn(batch["next_obs"])
+    q_sa = q.gather(1, batch["actions"].long().reshape(-1, 1)).squeeze(1)
+    v_s = soft_value(q, alpha)
+    v_next = soft_value(q_next, alpha)
+    return iq_loss(q_sa, v_s, v_next, batch["terminated"], is_expert, gamma, alpha_chi)
+
+
+# ---------------------------------------------------------------------------------------
+# online replay
+
+
+class OnlineReplay:
+    """FIFO replay of the policy's own transitions (obs, action, next obs, terminated)."""
+
+    def __init__(self, capacity: int, obs_space: spaces.Box, action_shape: tuple[int, ...], action_dtype):
+        obs_dtype = torch.uint8 if obs_space.dtype == np.uint8 else torch.float32
+        self.obs = torch.zeros((capacity, *obs_space.shape), dtype=obs_dtype)
+        self.next_obs = torch.zeros_like(self.obs)
+        self.actions = torch.zeros((capacity, *action_shape), dtype=action_dtype)
+        self.terminated = torch.zeros(capacity, dtype=torch.bool)
+        self.capacity = capacity
+        self.pos = 0
+        self.size = 0
+
+    def add(self, obs: np.ndarray, actions: torch.Tensor, next_obs: np.ndarray, terminated: np.ndarray) -> None:
+        n = len(obs)
+        idx = (self.pos + torch.arange(n)) % self.capacity
+        self.obs[idx] = torch.as_tensor(obs).to(self.obs.dtype)
+        self.next_obs[idx] = torch.as_tensor(next_obs).to(self.obs.dtype)
+        self.actions[idx] = actions.to(self.actions.dtype).reshape(n, *self.actions.shape[1:])
+        self.terminated[idx] = torch.as_tensor(terminated)
+        self.pos = (self.pos + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, n: int, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        idx = torch.randint(self.size, (n,), generator=generator)
+        return {"obs": self.obs[idx], "actions": self.actions[idx], "next_obs": self.next_obs[idx],
+                "terminated": self.terminated[idx]}
+
+
+def concat_batches(expert: dict[str, torch.Tensor], online: dict[str, torch.Tensor]) -> tuple[dict, torch.Tensor]:
+    """One batch of online then expert rows (in the online replay's dtypes), and the expert-row mask."""
+    batch = {k: torch.cat([online[k], expert[k].to(online[k].dtype).reshape(-1, *online[k].shape[1:])])
+             for k in ("obs", "actions", "next_obs", "terminated")}
+    is_expert = torch.cat([torch.zeros(online["obs"].shape[0], dtype=torch.bool),
+                           torch.ones(expert["obs"].shape[0], dtype=torch.bool)])
+    return batch, is_expert
+
+
+@torch.no_grad()
+def update_target(net: nn.Module, target: nn.Module, tau: float) -> None:
+    """theta' <- tau theta + (1 - tau) theta' (a hard copy when tau = 1)."""
+    for p, tp in zip(net.parameters(), target.parameters()):
+        tp.lerp_(p, tau)
+
+
+# ---------------------------------------------------------------------------------------
+# SB3 models running our networks
+
+
+class SoftQNetwork(QNetwork):
+    """SB3's DQN Q-network, acting by sampling softmax(Q/alpha) unless ``deterministic``."""
+
+    def __init__(self, *args: Any, alpha: float = 0.01, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.alpha = alpha
+
+    def _predict(self, observation: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
+        q = self(observation)
+        if deterministic:
+            return q.argmax(dim=1).reshape(-1)
+        # pi(a|s) = softmax(Q(s, .) / alpha)
+        return torch.multinomial(F.softmax(q / self.alpha, dim=1), 1).reshape(-1)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["alpha"] = self.alpha
+        return data
+
+
+class SoftQPolicy(DQNPolicy):
+    """DQN policy over :class:`SoftQNetwork`: ``predict(deterministic=False)`` samples softmax(Q/alpha)."""
+
+    def __init__(self, *args: Any, alpha: float = 0.01, **kwargs: Any):
+        self._alpha = alpha  # read by make_q_net during DQNPolicy.__init__
+        super().__init__(*args, **kwargs)
+
+    def make_q_net(self) -> SoftQNetwork:
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return SoftQNetwork(**net_args, alpha=self._alpha).to(self.device)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["alpha"] = self._alpha
+        return data
+
+
+def _share_q(q_net: QNetwork, reward: SoftQReward) -> None:
+    """Make SB3's Q-network run the reward's encoder and head (the same module objects)."""
+    if isinstance(q_net.features_extractor, MiniGridFeaturesExtractor):
+        q_net.features_extractor.encoder = reward.encoder
+    elif any(True for _ in reward.encoder.parameters()):
+        raise PagarBenchError("IQ-Learn: the reward's encoder has weights SB3's features extractor cannot share")
+    q_net.q_net = reward.q_net
+
+
+def make_soft_q_model(venv, reward: SoftQReward, target: SoftQReward, alpha: float) -> DQN:
+    """An SB3 ``DQN`` whose Q-network (and target) are the reward's (and target's) modules."""
+    kwargs = policy_kwargs_for(venv.observation_space, "DQN")
+    kwargs.update(alpha=alpha, net_arch=list(reward.hidden), activation_fn=ACTIVATIONS[reward.activation])
+    model = DQN(SoftQPolicy, venv, buffer_size=1, learning_starts=0, gamma=reward.gamma, policy_kwargs=kwargs,
+                device="cpu", verbose=0)
+    _share_q(model.policy.q_net, reward)
+    _share_q(model.policy.q_net_target, target)
+    return model
+
+
+def make_sac_model(venv, reward: ContinuousSoftQReward, target: ContinuousSoftQReward) -> SAC:
+    """An SB3 ``SAC`` whose actor and (single) critic are the reward's modules."""
+    hidden = list(reward.hidden)
+    kwargs = dict(net_arch={"pi": hidden, "qf": hidden}, activation_fn=ACTIVATIONS[reward.activation], n_critics=1)
+    model = SAC("MlpPolicy", venv, buffer_size=1, learning_starts=0, gamma=reward.gamma, policy_kwargs=kwargs,
+                device="cpu", verbose=0)
+    actor = model.policy.actor
+    actor.latent_pi, actor.mu, actor.log_std = reward.actor.latent_pi, reward.actor.mu, reward.actor.log_std
+    for critic, source in ((model.policy.critic, reward), (model.policy.critic_target, target)):
+        critic.qf0 = source.q_net
+        critic.q_networks[0] = source.q_net
+    return model
+
+
+# ---------------------------------------------------------------------------------------
+# the learner
+
+
+class IQLearn(Learner):
+    """Inverse soft-Q learning: the Q-function is the reward (implicitly) and the policy.
+
+    ``IQLearn(task, demos, seed=0, **config)``: see :class:`IQLearnConfig` for the options.
+    ``.reward`` is the implicit reward r = Q(s, a) - gamma (1 - d) V(s') (a ``"soft-q"`` or
+    ``"soft-q-continuous"`` :class:`LearnedReward`); ``.policy`` an SB3 ``DQN`` (discrete) or
+    ``SAC`` (continuous) model running the same networks.
+    """
+
+    algo: ClassVar[str] = "iq-learn"
+    Config: ClassVar[type] = IQLearnConfig
+
+    @classmethod
+    def default_config(cls, task: TaskSpec) -> IQLearnConfig:
+        return IQLearnConfig.for_task(task)
+
+    def _setup(self) -> None:
+        c = self.config
+        self.venv = make_vec_env(self.task, c.n_envs, self.seed)
+        obs_space, act_space = self.venv.observation_space, self.venv.action_space
+        self.discrete = isinstance(act_space, spaces.Discrete)
+        if not self.discrete and not isinstance(act_space, spaces.Box):
+            raise PagarBenchError(f"IQ-Learn takes Discrete or Box actions, got {act_space!r}")
+        common = dict(hidden=c.hidden, activation=c.activation, alpha=c.alpha, gamma=c.gamma, clip=c.reward_clip,
+                      algorithm=self.algo, task=self.task.id)
+        if self.discrete:
+            self.q = make_reward("soft-q", obs_space, act_space, **common)
+        else:
+            self.q = make_reward("soft-q-continuous", obs_space, act_space, value_samples=c.value_samples, **common)
+        self.q_target = copy.deepcopy(self.q).requires_grad_(False)
+        if self.discrete:
+            self.model = make_soft_q_model(self.venv, self.q, self.q_target, c.alpha)
+            self.critic_optimizer = torch.optim.Adam(self.q.parameters(), lr=c.lr, foreach=True)
+            self.replay = OnlineReplay(c.buffer_size, obs_space, (), torch.long)
+        else:
+            self.model = make_sac_model(self.venv, self.q, self.q_target)
+            critic_params = list(self.q.encoder.parameters()) + list(self.q.q_net.parameters())
+            self.critic_optimizer = torch.optim.Adam(critic_params, lr=c.lr, foreach=True)
+            self.actor_optimizer = torch.optim.Adam(self.q.actor.parameters(), lr=c.actor_lr, foreach=True)
+            self.replay = OnlineReplay(c.buffer_size, obs_space, (int(np.prod(act_space.shape)),), torch.float32)
+        self.expert = ExpertBuffer(self.demos) if self.demos is not None else None
+        if self.expert is not None and not self.discrete:
+            # the critic and actor work on actions in [-1, 1]
+            self.expert.actions = self.q.normalise_actions(self.expert.actions)
+        self.obs = self.venv.reset()
+        self.env_frames = 0
+        self.updates = 0
+        self.stats = EpisodeStats()
+        self._ep_return = np.zeros(c.n_envs)
+
+    # -- acting ------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def _act(self, obs: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
+        """Sampled actions: (as stored in the replay, as sent to the env)."""
+        obs_t = torch.as_tensor(obs)
+        if self.discrete:
+            # a ~ softmax(Q(s, .) / alpha)
+            probs = F.softmax(self.q.q_values(obs_t) / self.config.alpha, dim=1)
+            actions = torch.multinomial(probs, 1, generator=self.generator).reshape(-1)
+            return actions, actions.numpy()
+        mu, log_std = self.q.actor.distribution(self.q.features(obs_t))
+        noise = torch.randn(mu.shape, generator=self.generator)
+        # a = tanh(mu + std * eps), sent to the env rescaled to [low, high]
+        actions = torch.tanh(mu + log_std.exp() * noise)
+        return actions, self.q.env_actions(actions).numpy()
+
+    def _step(self) -> None:
+        actions, env_actions = self._act(self.obs)
+        new_obs, rewards, dones, infos = self.venv.step(env_actions)
+        next_obs = new_obs.copy()
+        terminated = np.zeros(self.config.n_envs, dtype=bool)
+        self._ep_return += rewards
+        for i in np.flatnonzero(dones):
+            info = infos[i]
+            next_obs[i] = info["terminal_observation"]
+            terminated[i] = not info.get("TimeLimit.truncated", False)
+            self.stats.returns.append(float(self._ep_return[i]))
+            self.stats.successes.append(bool(info.get("is_success", False)))
+            self._ep_return[i] = 0.0
+        self.replay.add(self.obs, actions, next_obs, terminated)
+        self.obs = new_obs
+        self.env_frames += self.config.n_envs
+
+    # -- learning ----------------------------------------------------------------------
+
+    def _update(self) -> dict[str, torch.Tensor]:
+        c = self.config
+        expert = self.expert.sample(c.batch_size, self.generator)
+        online = self.replay.sample(c.batch_size, self.generator)
+        batch, is_expert = concat_batches(expert, online)
+        if self.discrete:
+            target = self.q_target.q_values if c.use_target else None
+            loss, terms = discrete_iq_loss(self.q.q_values, target, batch, is_expert, alpha=c.alpha,
+                                           gamma=c.gamma, alpha_chi=c.alpha_chi)
+        else:
+            loss, terms = self._continuous_loss(batch, is_expert)
+        self.critic_optimizer.zero_grad()
+        loss.backward()
+        self.critic_optimizer.step()
+        if not self.discrete:
+            terms.update(self._actor_step(batch["obs"]))
+        self.updates += 1
+        if c.use_target and self.updates % c.target_update_interval == 0:
+            update_target(self.q, self.q_target, c.tau)
+        terms["irl_loss"] = loss
+        return terms
+
+    def _continuous_loss(self, batch: dict[str, torch.Tensor], is_expert: torch.Tensor):
+        c = self.config
+        f = self.q.features(batch["obs"])
+        q_sa = self.q.q_of_features(f, batch["actions"])
+        with torch.no_grad():
+            a_pi, logp = self.q.actor.sample(f)
+            a_next, logp_next = self.q.sample_actions(batch["next_obs"])
+        # V(s) = Q(s, a~pi) - alpha log pi(a|s)
+        v_s = self.q.q_of_features(f, a_pi) - c.alpha * logp
+        # V(s') likewise, from the target critic (no gradient) or from the online one
+        with torch.set_grad_enabled(not c.use_target):
+            critic = self.q_target if c.use_target else self.q
+            v_next = critic.q_value(batch["next_obs"], a_next) - c.alpha * logp_next
+        return iq_loss(q_sa, v_s, v_next, batch["terminated"], is_expert, c.gamma, c.alpha_chi)
+
+    def _actor_step(self, obs: torch.Tensor) -> dict[str, torch.Tensor]:
+        f = self.q.features(obs).detach()
+        actions, logp = self.q.actor.sample(f)
+        # SAC actor: min E_s[alpha log pi(a|s) - Q(s, a)], a ~ pi reparameterised
+        actor_loss = (self.config.alpha * logp - self.q.q_of_features(f, actions)).mean()
+        self.actor_optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor_optimizer.step()
+        return {"actor_loss": actor_loss, "entropy": -logp.mean()}
+
+    def _iteration(self) -> dict[str, float]:
+        c = self.config
+        for _ in range(c.train_freq):
+            self._step()
+        terms: dict[str, torch.Tensor] = {}
+        if self.replay.size >= c.learning_starts:
+            for _ in range(c.gradient_steps):
+                terms = self._update()
+        metrics = {f"reward/{k}": float(v.detach()) for k, v in terms.items()}
+        metrics.update(self.stats.drain())
+        return metrics
+
+    def _frame_counts(self) -> tuple[int, int]:
+        return self.env_frames, self.env_frames
+
+    # -- interface ---------------------------------------------------------------------
+
+    @property
+    def reward(self) -> LearnedReward:
+        return self.q
+
+    @property
+    def policy(self):
+        return self.model
+
+    def _modules(self) -> dict[str, nn.Module]:
+        return {"q": self.q, "q_target": self.q_target}
