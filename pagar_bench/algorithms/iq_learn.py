@@ -42,6 +42,12 @@ Decisions beyond ALGORITHMS.md, checked against the authors' code (github.com/Di
   ours. Sampling uses torch's global RNG.
 - The continuous actor uses SB3's log-std clamp [-20, 2] (the authors squash to [-5, 2])
   so SB3's SAC runs it unchanged.
+
+Known limitation (continuous): on InvertedPendulum, where only the agent ever terminates,
+these settings learn to fall (held-out success 0.00 at 5k-15k frames, episodes shrinking
+to 3-8 steps): IQ-Learn sets V = 0 after termination while its implicit reward on policy
+states is negative, so ending the episode pays. This is the absorbing-state bias that
+LS-IQ (Al-Hafez et al., 2023) fixes by learning the absorbing state's value; not done here.
 """
 
 from __future__ import annotations
