@@ -141,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--preset", choices=list(PRESETS), default="bar")
     parser.add_argument("--algos", help="comma-separated subset of the preset's algorithms")
+    parser.add_argument("--tasks", help="comma-separated subset of the preset's tasks")
     parser.add_argument("--seeds", help="comma-separated seeds (default: the preset's)")
     parser.add_argument("--frames", type=int, help="override every task's frame budget")
     parser.add_argument("--workers", type=int, default=2, help="runs at once (default 2, one per core)")
@@ -150,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     algos = args.algos.split(",") if args.algos else preset["algos"]
     seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else preset["seeds"]
     todo = []
-    for task, frames in preset["tasks"].items():
+    tasks = {t: f for t, f in preset["tasks"].items() if not args.tasks or t in args.tasks.split(",")}
+    for task, frames in tasks.items():
         for algo in algos:
             for n_demos in preset["demos"]:
                 for seed in seeds:
