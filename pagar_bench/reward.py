@@ -553,8 +553,8 @@ class StateReward(LearnedReward):
 class SoftQReward(LearnedReward):
     """IQ-Learn's implicit reward r(s, a, s') = Q(s, a) - gamma (1 - terminated) V(s').
 
-    Discrete actions only (for now): V(s) = alpha logsumexp(Q(s, .) / alpha). Continuous
-    IQ-Learn needs V from its SAC actor; export such a reward as a ``"state-action"`` one.
+    Discrete actions: V(s) = alpha logsumexp(Q(s, .) / alpha). For Box actions, V comes from
+    IQ-Learn's SAC actor: see :class:`ContinuousSoftQReward` (``"soft-q-continuous"``).
     ``terminated`` is true termination only; time-limit truncation bootstraps V(s').
 
     Args:
@@ -578,8 +578,8 @@ class SoftQReward(LearnedReward):
     ):
         if not isinstance(action_space, spaces.Discrete):
             raise PagarBenchError(
-                f"the soft-q reward takes Discrete actions only for now, got {action_space!r}; "
-                "for continuous IQ-Learn export a 'state-action' reward"
+                f"the soft-q reward takes Discrete actions, got {action_space!r}; "
+                "for Box actions use the 'soft-q-continuous' kind"
             )
         super().__init__(observation_space, action_space, **common)
         if not _is_number(alpha) or not 0 < alpha < math.inf:

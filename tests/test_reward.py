@@ -312,7 +312,7 @@ def test_soft_q_reward_is_q_minus_discounted_soft_value_of_next_state(envs):
 
 def test_soft_q_reward_refuses_continuous_actions(envs):
     env = envs[PENDULUM]
-    with pytest.raises(PagarBenchError, match="Discrete actions only"):
+    with pytest.raises(PagarBenchError, match="takes Discrete actions"):
         SoftQReward(env.observation_space, env.action_space)
 
 
