@@ -77,6 +77,76 @@ def _with_success_info(env: gym.Env, task: TaskSpec) -> gym.Env:
     return SuccessInfo(env, task.success)
 
 
+Episodes = tuple[list[float], list[int], list[bool]]
+
+
+def _is_sb3_model(policy: Any) -> bool:
+    # only real SB3 models are known to predict a batch; other objects with .predict may not
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    return isinstance(policy, BaseAlgorithm)
+
+
+def _episodes_one_env(policy: Any, task: TaskSpec, seeds: Sequence[int], deterministic: bool,
+                      env: gym.Env | None) -> Episodes:
+    own_env = env is None
+    env = task.make() if own_env else _with_success_info(env, task)
+    act = as_action_fn(policy, env, task, deterministic=deterministic, rng=np.random.default_rng(seeds[0]))
+    returns, lengths, flags = [], [], []
+    try:
+        for s in seeds:
+            obs, _ = env.reset(seed=s)
+            total, steps, done, info = 0.0, 0, False, {}
+            while not done:
+                obs, reward, terminated, truncated, info = env.step(act(obs))
+                total += float(reward)
+                steps += 1
+                done = terminated or truncated
+            flags.append(bool(info.get("is_success", False)))
+            returns.append(total)
+            lengths.append(steps)
+    finally:
+        if own_env:
+            env.close()
+    return returns, lengths, flags
+
+
+def _episodes_batched(model: Any, task: TaskSpec, seeds: Sequence[int], deterministic: bool,
+                      n_envs: int) -> Episodes:
+    """The same episodes (one per seed) on ``n_envs`` envs at once: one ``predict`` per step
+    for the whole batch instead of one per env. Results come back in seed order."""
+    envs = [task.make() for _ in range(min(n_envs, len(seeds)))]
+    pending = list(enumerate(seeds))
+    slot: dict[int, list] = {}  # env index -> [episode index, obs, return, length]
+    out: dict[int, tuple[float, int, bool]] = {}
+
+    def start(i: int) -> None:
+        k, seed = pending.pop(0)
+        obs, _ = envs[i].reset(seed=seed)
+        slot[i] = [k, obs, 0.0, 0]
+
+    try:
+        for i in range(len(envs)):
+            start(i)
+        while slot:
+            active = sorted(slot)
+            actions, _ = model.predict(np.stack([slot[i][1] for i in active]), deterministic=deterministic)
+            for j, i in enumerate(active):
+                obs, reward, terminated, truncated, info = envs[i].step(actions[j])
+                entry = slot[i]
+                entry[1], entry[2], entry[3] = obs, entry[2] + float(reward), entry[3] + 1
+                if terminated or truncated:
+                    out[entry[0]] = (entry[2], entry[3], bool(info.get("is_success", False)))
+                    del slot[i]
+                    if pending:
+                        start(i)
+    finally:
+        for env in envs:
+            env.close()
+    ordered = [out[k] for k in range(len(seeds))]
+    return [r for r, _, _ in ordered], [n for _, n, _ in ordered], [f for _, _, f in ordered]
+
+
 def evaluate(
     policy: Any,
     task: str | TaskSpec,
@@ -86,6 +156,7 @@ def evaluate(
     deterministic: bool = True,
     env: gym.Env | None = None,
     start: int = 0,
+    n_envs: int = 16,
 ) -> EvaluationResult:
     """Success rate, its confidence interval, mean return, and the acceptance verdict.
 
@@ -97,6 +168,8 @@ def evaluate(
         deterministic: SB3 ``predict(deterministic=...)``.
         env: an env of the task to use instead of a fresh one (e.g. a transfer target).
         start: offset into the evaluation range (to draw a different held-out set).
+        n_envs: episodes run side by side for SB3 models (one ``predict`` per step for the
+            batch); callables and experts run one episode at a time.
     """
     task = spec(task)
     if seeds is None:
@@ -111,25 +184,11 @@ def evaluate(
                 f"evaluation seeds must be held out, but {leaked[:3]} are not in the evaluation range; "
                 "use pagar_bench.tasks.eval_seeds(n)"
             )
-    own_env = env is None
-    env = task.make() if own_env else _with_success_info(env, task)
-    act = as_action_fn(policy, env, task, deterministic=deterministic, rng=np.random.default_rng(seeds[0]))
-    returns, lengths, successes = [], [], 0
-    try:
-        for s in seeds:
-            obs, _ = env.reset(seed=s)
-            total, steps, done, info = 0.0, 0, False, {}
-            while not done:
-                obs, reward, terminated, truncated, info = env.step(act(obs))
-                total += float(reward)
-                steps += 1
-                done = terminated or truncated
-            successes += bool(info.get("is_success", False))
-            returns.append(total)
-            lengths.append(steps)
-    finally:
-        if own_env:
-            env.close()
+    if env is None and n_envs > 1 and _is_sb3_model(policy):
+        returns, lengths, flags = _episodes_batched(policy, task, seeds, deterministic, n_envs)
+    else:
+        returns, lengths, flags = _episodes_one_env(policy, task, seeds, deterministic, env)
+    successes = int(sum(flags))
     n = len(seeds)
     rate = successes / n
     lo, hi = wilson_interval(successes, n)

@@ -58,3 +58,16 @@ def test_result_prints_verdict_and_serialises():
     assert "not acceptable" in str(r) or "acceptable" in str(r)
     d = r.to_dict()
     assert d["episodes"] == 3 and d["threshold"] == 0.9 and len(d["seeds"]) == 3
+
+
+def test_batched_evaluation_of_an_sb3_model_matches_one_env_at_a_time():
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.manual_seed(0)
+    model = PPO("MlpPolicy", gym.make(TASK), n_steps=64, device="cpu")
+    one = evaluate(model, TASK, episodes=12, n_envs=1, deterministic=True)
+    many = evaluate(model, TASK, episodes=12, n_envs=5, deterministic=True)
+    assert one.to_dict() == many.to_dict()
+    assert one.mean_length > 0
