@@ -36,6 +36,8 @@ Decisions beyond ALGORITHMS.md:
   each batch with the largest |r|, with weight C alpha^2 (about 140 at alpha = 0.6 and
   gamma = 0.99, against 1/2048 for every other sample), and in our DoorKey runs it swamped
   J_IRL as soon as c reached 1, so the discriminator stopped discriminating;
+- the authors' two optional clipped terms with w = exp(r)/pi are not implemented yet
+  (ALGORITHMS.md keeps them off by default);
 - the off-policy protagonist term on B_A uses dual-clip PPO (``off_policy_dual_clip``):
   pi_P / pi_A is far from 1 on most of another policy's samples, and without the bound the
   negative-advantage samples dominated the protagonist's update.
@@ -71,7 +73,6 @@ class PAGARConfig(AdversarialConfig):
     ratio_clip: float = 20.0
     off_policy_term: bool = True  # protagonist also learns from B_A (ratio pi_P / pi_A)
     off_policy_dual_clip: float = 3.0  # bound on that term's negative-advantage surrogate (0: none)
-    ratio_terms: bool = False  # the authors' optional clipped exp(r)/pi terms
     regret_slack_grad: bool = False  # let the slack C alpha^2 max|r| move the reward (see module doc)
 
     @classmethod
