@@ -168,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"[{i}/{len(todo)}] done {fut.result()}", flush=True)
                 except Exception as e:  # one failed run must not lose the others
                     print(f"[{i}/{len(todo)}] FAILED {job}: {type(e).__name__}: {e}", flush=True)
-    records = [r for r in load_records() if r["task"] in preset["tasks"] and r["algo"] in algos]
+    # the table and plot cover every recorded run of the preset, not just this call's subset
+    records = [r for r in load_records() if r["task"] in preset["tasks"] and r["algo"] in preset["algos"]]
     text = table(records)
     print(text)
     plot(records, ROOT / "benchmarks" / "results" / f"sanity_{args.preset}.png")
