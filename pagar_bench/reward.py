@@ -300,6 +300,11 @@ class LearnedReward(nn.Module):
 
     # -- spaces ---------------------------------------------------------------------------
 
+    def _set_network_options(self, hidden: Sequence[int] | None, activation: str) -> None:
+        """Validate and keep the hidden sizes (default per observation type) and activation."""
+        self.hidden = _check_hidden(hidden if hidden is not None else self._default_hidden())
+        self.activation = _check_choice("activation", activation, ACTIVATIONS)
+
     def check_spaces(self, env: Any, what: str = "env") -> None:
         """Raise :class:`SpaceMismatchError` unless ``env`` (a Gymnasium env or SB3 VecEnv) has this reward's spaces."""
         check_matches(describe(self.observation_space), env.observation_space, f"reward observation space vs {what}")
@@ -458,8 +463,7 @@ class StateActionReward(LearnedReward):
         **common: Any,
     ):
         super().__init__(observation_space, action_space, **common)
-        self.hidden = _check_hidden(hidden if hidden is not None else self._default_hidden())
-        self.activation = _check_choice("activation", activation, ACTIVATIONS)
+        self._set_network_options(hidden, activation)
         self.transform = _check_choice("transform", transform, TRANSFORMS)
         if bottleneck is not None and not _is_positive_int(bottleneck):
             raise PagarBenchError(f"bottleneck must be a positive integer or None, got {bottleneck!r}")
@@ -527,8 +531,7 @@ class StateReward(LearnedReward):
         **common: Any,
     ):
         super().__init__(observation_space, action_space, **common)
-        self.hidden = _check_hidden(hidden if hidden is not None else self._default_hidden())
-        self.activation = _check_choice("activation", activation, ACTIVATIONS)
+        self._set_network_options(hidden, activation)
         if not isinstance(use_next_obs, bool):
             raise PagarBenchError(f"use_next_obs must be true or false, got {use_next_obs!r}")
         self.use_next_obs = use_next_obs
@@ -582,10 +585,8 @@ class SoftQReward(LearnedReward):
                 "for Box actions use the 'soft-q-continuous' kind"
             )
         super().__init__(observation_space, action_space, **common)
-        if not _is_number(alpha) or not 0 < alpha < math.inf:
-            raise PagarBenchError(f"alpha must be a positive finite number, got {alpha!r}")
-        self.hidden = _check_hidden(hidden if hidden is not None else self._default_hidden())
-        self.activation = _check_choice("activation", activation, ACTIVATIONS)
+        _check_alpha(alpha)
+        self._set_network_options(hidden, activation)
         self.alpha = float(alpha)
         self.q_net = MLP(self.feature_dim, self.hidden, int(action_space.n), ACTIVATIONS[activation])
 
@@ -698,12 +699,10 @@ class ContinuousSoftQReward(LearnedReward):
                 "for Discrete actions use the 'soft-q' reward"
             )
         super().__init__(observation_space, action_space, **common)
-        if not _is_number(alpha) or not 0 < alpha < math.inf:
-            raise PagarBenchError(f"alpha must be a positive finite number, got {alpha!r}")
+        _check_alpha(alpha)
         if not _is_positive_int(value_samples):
             raise PagarBenchError(f"value_samples must be a positive integer, got {value_samples!r}")
-        self.hidden = _check_hidden(hidden if hidden is not None else self._default_hidden())
-        self.activation = _check_choice("activation", activation, ACTIVATIONS)
+        self._set_network_options(hidden, activation)
         self.alpha = float(alpha)
         self.value_samples = value_samples
         act_dim = self._action_dim()
@@ -775,6 +774,11 @@ def _check_hidden(hidden: Any) -> tuple[int, ...]:
     if not is_list or not all(_is_positive_int(h) for h in hidden):
         raise PagarBenchError(f"hidden must be a list of positive layer sizes, got {hidden!r}")
     return tuple(hidden)
+
+
+def _check_alpha(alpha: Any) -> None:
+    if not _is_number(alpha) or not 0 < alpha < math.inf:
+        raise PagarBenchError(f"alpha must be a positive finite number, got {alpha!r}")
 
 
 def _check_choice(name: str, value: Any, choices: Any) -> Any:
