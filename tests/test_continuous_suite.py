@@ -230,6 +230,21 @@ def test_train_resumes_from_its_checkpoint_and_exports_the_same_actions(tmp_path
     first_obs, _ = env.reset(seed=eval_seeds(1)[0])
     assert env.action_space.contains(expert(first_obs))
 
+    # every checkpoint left its actor: the last one acts as the checkpoint does, an earlier
+    # one installs with its own step's card, and a step without a snapshot names those there are
+    assert sorted(p.name for p in (out / "actors").glob("*.safetensors")) == [
+        "hopper-120.safetensors", "hopper-180.safetensors", "hopper-60.safetensors"]
+    last, _ = MLPActor.load(out / "actors" / "hopper-180.safetensors")
+    np.testing.assert_allclose(last(obs), expected, atol=1e-5)
+    earlier = export(out, install=True, weights_dir=tmp_path / "weights-60", step=60)
+    card = json.loads((tmp_path / "weights-60" / "hopper.json").read_text())
+    assert earlier.name == "hopper.safetensors"
+    assert card["training"]["frames"] == 60 and [e["step"] for e in card["training"]["evals"]] == [60]
+    assert not card["training"]["finished"]
+    assert HopperExpert(env, weights_dir=tmp_path / "weights-60")(obs[0]).shape == (3,)
+    with pytest.raises(PagarBenchError, match="no actor of step 90; it has steps 60, 120, 180"):
+        export(out, step=90)
+
 
 def test_weight_loader_refuses_anything_but_safetensors(tmp_path):
     zipped = tmp_path / "model.zip"

@@ -15,8 +15,12 @@ goes to stdout, one line every ``--log-every`` steps: steps, steps/s, mean retur
 *training-range* seeds (the held-out evaluation seeds stay untouched) follows each checkpoint.
 At the end ``OUT/result.json`` records the command, seed, frames, final return and wall time.
 
+Each checkpoint also leaves its actor in ``OUT/actors/<name>-<step>.safetensors`` (+ card,
+~0.3 MB): returns swing between checkpoints (Hopper: 2481, 1213, 3036 at 100k, 150k, 200k),
+so the expert that ships need not be the last one.
 ``export`` writes the actor of ``OUT``'s latest checkpoint (or a finished run) as
-``OUT/<name>.safetensors`` + card; ``--install`` copies both into the package
+``OUT/<name>.safetensors`` + card, or with ``--step N`` the snapshot of step N;
+``--install`` copies both into the package
 (``pagar_bench/experts/weights/``), where :mod:`pagar_bench.experts.locomotion` loads them as
 the task's expert. Checkpoints are SB3's own format (a zip with pickled parts, and a pickled
 replay buffer): they are this machine's working files, read back only by ``train`` from the
@@ -225,6 +229,43 @@ def _save_checkpoint(model: Any, out: Path, config: LocomotionTrainConfig, wall_
     # ones left by a kill mid-save (.tmp) are stale
     for stale in [*_old_checkpoints(out), *out.glob(f".{CHECKPOINT}.*.tmp")]:
         shutil.rmtree(stale, ignore_errors=True)
+    _export_card(model, _snapshot_path(out, config, int(model.num_timesteps)),
+                 _card(config, out, int(model.num_timesteps), evals, wall_s, None))
+
+
+ACTORS = "actors"
+
+
+def _snapshot_path(out: Path, config: LocomotionTrainConfig, step: int) -> Path:
+    return out / ACTORS / f"{config.task_name().lower()}-{step}.safetensors"
+
+
+def _card(config: LocomotionTrainConfig, out: Path, frames: int, evals: list, wall_s: float,
+          result: dict | None) -> dict:
+    """The training half of an exported actor's card (``result``: the finished run's record)."""
+    return {
+        "task": config.task,
+        "algo": "TQC",
+        "training": {
+            "command": (result or {}).get("command",
+                                          f"python -m pagar_bench.experts.train_locomotion train --task {config.task} "
+                                          f"--out {out} --steps {config.steps} --seed {config.seed}"),
+            "seed": config.seed,
+            "frames": frames,
+            "finished": result is not None,
+            "hyperparameters": config.hyperparameters(),
+            "final_return": (result or {}).get("final_return"),
+            "evals": [e for e in evals if e["step"] <= frames],
+            "wall_s": wall_s,
+        },
+    }
+
+
+def _export_card(model: Any, path: Path, card: dict) -> Path:
+    from pagar_bench.experts.locomotion import export_actor
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return export_actor(model, path, card)
 
 
 class _ProgressLog:
@@ -334,11 +375,14 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     return record
 
 
-def export(out: str | Path, install: bool = False, weights_dir: str | Path | None = None) -> Path:
-    """Export the actor of the run in ``out`` to safetensors (and install it in the package)."""
-    from sb3_contrib import TQC
+def export(out: str | Path, install: bool = False, weights_dir: str | Path | None = None,
+           step: int | None = None) -> Path:
+    """Export the actor of the run in ``out`` to safetensors (and install it in the package).
 
-    from pagar_bench.experts.locomotion import WEIGHTS_DIR, export_actor
+    ``step``: the snapshot a checkpoint of that step left in ``out/actors/`` instead of the
+    latest checkpoint.
+    """
+    from pagar_bench.experts.locomotion import WEIGHTS_DIR, MLPActor
     from pagar_bench.files import load_json_limited
 
     out = Path(out)
@@ -348,34 +392,29 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
     state = load_json_limited(ckpt / "state.json")
     config = LocomotionTrainConfig(**state["config"])
     name = config.task_name().lower()
-    model = TQC.load(ckpt / "model.zip", device="cpu")
-    result_path = out / "result.json"
-    result = load_json_limited(result_path) if result_path.is_file() else None
-    if result is not None and result["frames"] != model.num_timesteps:
-        result = None  # a result of an earlier, shorter run: this checkpoint is newer
-    card = {
-        "task": config.task,
-        "algo": "TQC",
-        "training": {
-            "command": (result or {}).get("command",
-                                          f"python -m pagar_bench.experts.train_locomotion train --task {config.task} "
-                                          f"--out {out} --steps {config.steps} --seed {config.seed}"),
-            "seed": config.seed,
-            "frames": int(model.num_timesteps),
-            "finished": result is not None,
-            "hyperparameters": config.hyperparameters(),
-            "final_return": (result or {}).get("final_return"),
-            "evals": state["evals"],
-            "wall_s": state["wall_s"],
-        },
-    }
-    path = export_actor(model, out / f"{name}.safetensors", card)
+    if step is None:
+        from sb3_contrib import TQC
+
+        model = TQC.load(ckpt / "model.zip", device="cpu")
+        result_path = out / "result.json"
+        result = load_json_limited(result_path) if result_path.is_file() else None
+        if result is not None and result["frames"] != model.num_timesteps:
+            result = None  # a result of an earlier, shorter run: this checkpoint is newer
+        path = _export_card(model, out / f"{name}.safetensors",
+                            _card(config, out, int(model.num_timesteps), state["evals"], state["wall_s"], result))
+    else:
+        path = _snapshot_path(out, config, step)
+        if not path.is_file():
+            have = sorted(int(p.stem.rsplit("-", 1)[1]) for p in (out / ACTORS).glob(f"{name}-*.safetensors"))
+            raise PagarBenchError(f"{out} has no actor of step {step:,}; it has steps "
+                                  f"{', '.join(f'{h:,}' for h in have) or 'none'}")
+        MLPActor.load(path)  # its card and hash check out before it goes anywhere
     if install:
         dest = Path(weights_dir or WEIGHTS_DIR)
         dest.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(path, dest / path.name)
+        shutil.copyfile(path, dest / f"{name}.safetensors")
         shutil.copyfile(path.with_suffix(".json"), dest / f"{name}.json")
-        path = dest / path.name
+        path = dest / f"{name}.safetensors"
     return path
 
 
@@ -397,6 +436,8 @@ def main(argv: list[str] | None = None) -> int:
     e = sub.add_parser("export", help="export a run's actor to safetensors")
     e.add_argument("out", type=Path)
     e.add_argument("--install", action="store_true", help="copy into pagar_bench/experts/weights/")
+    e.add_argument("--step", type=int, default=None,
+                   help="export the actor a checkpoint of this step left in OUT/actors/ (default: the latest)")
     args = parser.parse_args(argv)
     try:
         if args.command == "train":
@@ -412,7 +453,7 @@ def main(argv: list[str] | None = None) -> int:
                 shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
             train(config, args.out, command=command)
         else:
-            print(export(args.out, install=args.install))
+            print(export(args.out, install=args.install, step=args.step))
     except PagarBenchError as err:
         # one line, exit 2: the convention of pagar_bench.cli
         print(f"pagar-bench: error: {err}", file=sys.stderr)
