@@ -1,7 +1,7 @@
 """The learners' quality bar: every algorithm on DoorKey-5x5 and InvertedPendulum.
 
 Runs the grid of the suite (``pagar_bench.tasks.suites``: ``quality-bar``, or
-``doorkey6`` with ``--preset doorkey6``) as a sweep (:mod:`pagar_bench.sweep`: one torch
+``doorkey6`` / ``hopper`` with ``--preset``) as a sweep (:mod:`pagar_bench.sweep`: one torch
 thread per run, two runs at a time by default, resumable) into
 ``benchmarks/results/sanity/``: one record per run in ``runs/<task>__<algo>__<demos>demos__seed<k>.json``,
 the learners' weights and rewards in ``artifacts/`` (not committed). A run whose record is
@@ -10,6 +10,7 @@ a table of held-out success rate against frames and plots the curves.
 
     python benchmarks/sanity.py                       # the quality bar (hours on 2 cores)
     python benchmarks/sanity.py --preset doorkey6     # PAGAR-GAIL vs GAIL on DoorKey-6x6, 1 and 10 demos
+    python benchmarks/sanity.py --preset hopper       # every learner on Hopper, 300k frames, 3 seeds
     python benchmarks/sanity.py --table-only          # just aggregate what has landed
 """
 
@@ -23,7 +24,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "sanity"
-PRESETS = {"bar": "quality-bar", "doorkey6": "doorkey6"}  # preset -> suite
+PRESETS = {"bar": "quality-bar", "doorkey6": "doorkey6", "hopper": "hopper"}  # preset -> suite
 
 
 def run_name(task: str, algo: str, demos: int, seed: int) -> str:
@@ -41,12 +42,20 @@ def load_records() -> list[dict]:
     return records
 
 
+def _short(value: float) -> str:
+    """A return at its scale: 0.93 on MiniGrid, 2715 on Hopper."""
+    return f"{value:.2f}" if abs(value) < 10 else f"{value:.0f}"
+
+
 def table(records: list[dict]) -> str:
     groups: dict[tuple, list[dict]] = {}
     for r in records:
         groups.setdefault((r["task"], r["algo"], r["demos"]["episodes"]), []).append(r)
-    lines = ["| task | algorithm | demos | seeds | frames (all) | protagonist frames | success at 1/4 | at 1/2 | final (100 ep) | acceptable runs |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    from pagar_bench.tasks.references import normalised_return
+
+    lines = ["| task | algorithm | demos | seeds | frames (all) | protagonist frames | success at 1/4 | at 1/2 | "
+             "final (100 ep) | acceptable runs | final return | normalised return |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for (task, algo, n_demos), rs in sorted(groups.items()):
         def at(frac: float) -> str:
             vals = []
@@ -57,8 +66,13 @@ def table(records: list[dict]) -> str:
             return f"{np.mean(vals):.2f}"
         final = [r["final"]["success_rate"] for r in rs]
         accepted = sum(r["final"]["acceptable"] for r in rs)
+        returns = [r["final"]["mean_return"] for r in rs]
+        # random 0, expert 1 (tasks/reference_returns.json); a task without references: none
+        normalised = [normalised_return(task, v) for v in returns]
+        norm = "–" if None in normalised else f"{np.mean(normalised):.2f} ± {np.std(normalised):.2f}"
         lines.append(f"| {task} | {algo} | {n_demos} | {len(rs)} | {rs[0]['frames']:,} | {rs[0]['protagonist_frames']:,} | "
-                     f"{at(0.25)} | {at(0.5)} | {np.mean(final):.2f} ± {np.std(final):.2f} | {accepted}/{len(rs)} |")
+                     f"{at(0.25)} | {at(0.5)} | {np.mean(final):.2f} ± {np.std(final):.2f} | {accepted}/{len(rs)} | "
+                     f"{_short(float(np.mean(returns)))} | {norm} |")
     return "\n".join(lines)
 
 
@@ -71,10 +85,16 @@ def plot(records: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
     import matplotlib.ticker
 
+    from pagar_bench.tasks.references import normalised_return
+
     panels = sorted({(r["task"], r["demos"]["episodes"]) for r in records})
     if not panels:
         return
-    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.4), squeeze=False, sharey=True)
+    # a third row, normalised return against env frames, where the tasks have reference returns
+    # (a return threshold's success rate hides how far below it a locomotion policy is)
+    with_return = all(normalised_return(task, 0.0) is not None for task, _ in panels)
+    rows = 3 if with_return else 2
+    fig, axes = plt.subplots(rows, len(panels), figsize=(4.2 * len(panels), 3.2 * rows), squeeze=False)
     algos = sorted({r["algo"] for r in records})
     colors = {a: f"C{i}" for i, a in enumerate(algos)}
     for col, (task, n_demos) in enumerate(panels):
@@ -84,19 +104,29 @@ def plot(records: list[dict], path: Path) -> None:
                 continue
             length = min(len(r["curve"]) for r in rs)
             ys = np.array([[p["success_rate"] for p in r["curve"][:length]] for r in rs])
-            for row, key in enumerate(("frames", "protagonist_frames")):
+            series = [("frames", ys), ("protagonist_frames", ys)]
+            if with_return:
+                series.append(("frames", np.array([[normalised_return(task, p["mean_return"]) for p in r["curve"][:length]]
+                                                   for r in rs])))
+            for row, (key, values) in enumerate(series):
                 xs = np.array([p[key] for p in rs[0]["curve"][:length]])
                 ax = axes[row][col]
-                ax.plot(xs, ys.mean(0), color=colors[algo], label=f"{algo} ({len(rs)} seeds)")
-                ax.fill_between(xs, ys.min(0), ys.max(0), color=colors[algo], alpha=0.15)
-        for row in (0, 1):
+                ax.plot(xs, values.mean(0), color=colors[algo], label=f"{algo} ({len(rs)} seeds)")
+                ax.fill_between(xs, values.min(0), values.max(0), color=colors[algo], alpha=0.15)
+        for row in range(rows):
             axes[row][col].xaxis.set_major_formatter(
                 matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}k"))
         axes[0][col].set_title(f"{task.split('/')[-1]}, {n_demos} demo{'s' if n_demos > 1 else ''}")
         axes[0][col].set_xlabel("env frames (all policies)")
         axes[1][col].set_xlabel("protagonist frames")
-    for row in axes:
+        for row in (0, 1):
+            axes[row][col].set_ylim(-0.05, 1.05)
+        if with_return:
+            axes[2][col].set_xlabel("env frames (all policies)")
+    for row in axes[:2]:
         row[0].set_ylabel("held-out success rate")
+    if with_return:
+        axes[2][0].set_ylabel("normalised return (random 0, expert 1)")
     axes[0][0].legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     from pagar_bench.files import atomic_file
@@ -133,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     from pagar_bench.files import write_json_atomic
 
     write_json_atomic(ROOT / "benchmarks" / "results" / f"sanity_{args.preset}.json",
-                      {"preset": args.preset, "table_markdown": text, "runs": [run_name(r["task"], r["algo"],
+                      {"preset": args.preset, "table_markdown": text, "eval_episodes": preset.eval_episodes,
+                       "final_eval_episodes": preset.final_eval_episodes, "runs": [run_name(r["task"], r["algo"],
                        r["demos"]["episodes"], r["seed"]) for r in records]})
     return 0
 

@@ -105,8 +105,9 @@ def _sanity(preset: str, command: str) -> str:
         return f"_no recorded runs yet: `{command}`_"
     plot = f"\n\n![held-out success against frames](benchmarks/results/sanity_{preset}.png)" \
         if (RESULTS / f"sanity_{preset}.png").is_file() else ""
-    return (data["table_markdown"] + f"\n\nSuccess = held-out success rate (30 episodes per checkpoint, 100 at the end, "
-            f"actions sampled from the policy on MiniGrid, the policy's mean action on InvertedPendulum), mean over seeds. Produced by `{command}`; one JSON record per run "
+    return (data["table_markdown"] + f"\n\nSuccess = held-out success rate ({data.get('eval_episodes', 30)} episodes per checkpoint, "
+            f"{data.get('final_eval_episodes', 100)} at the end, "
+            f"actions sampled from the policy on MiniGrid, the policy's mean action on the MuJoCo tasks), mean over seeds; final return: mean held-out return at the end, normalised: random 0, expert 1 (`tasks/reference_returns.json`). Produced by `{command}`; one JSON record per run "
             f"in `benchmarks/results/sanity/runs/`." + plot)
 
 
@@ -170,6 +171,7 @@ TABLES = {
     "view": table_view,
     "sanity_bar": lambda: _sanity("bar", "python benchmarks/sanity.py"),
     "sanity_doorkey6": lambda: _sanity("doorkey6", "python benchmarks/sanity.py --preset doorkey6"),
+    "sanity_hopper": lambda: _sanity("hopper", "python benchmarks/sanity.py --preset hopper"),
     "leaderboard": table_leaderboard,
     "throughput": table_throughput,
     "transfer": table_transfer,

@@ -144,6 +144,17 @@ SUITES: dict[str, Suite] = {
             description="every learner on an easy task of each family (benchmarks/sanity.py)",
         ),
         Suite(
+            name="hopper",
+            # measured on this machine (2 busy cores): GAIL/VAIL/PAGAR/f-IRL ~1k frames/s, IQ-Learn
+            # (one SAC-style update per frame) ~190: 300k frames is ~5 min a run for the first,
+            # ~26 for IQ-Learn, 18 + 3 runs in about 80 min of both cores
+            tasks={"PAGAR/Hopper-v0": 300_000},
+            algos=ALL_ALGOS, demos=(10,), seeds=(0, 1, 2), checkpoints=10,
+            # a Hopper episode is up to 1000 steps: 10 episodes a checkpoint keep evaluation cheap
+            eval_episodes=10, final_eval_episodes=100,
+            description="every learner on Hopper with 10 demos of the shipped TQC expert (benchmarks/sanity.py)",
+        ),
+        Suite(
             name="doorkey6",
             tasks={"PAGAR/DoorKey-6x6-v0": 600_000},
             algos=("pagar-gail", "gail"), demos=(1, 10), seeds=(0, 1, 2), checkpoints=12,
