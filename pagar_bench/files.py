@@ -10,7 +10,9 @@ Reading JSON somebody else wrote goes through :func:`load_json_limited`: the fil
 and nesting depth are checked *before* ``json.loads`` builds anything in memory (Python's
 parser recurses, so ``[[[[...`` a million deep raises ``RecursionError``, not a
 ``ValueError``; and a 10 GB file would be read whole). NaN, Infinity and numbers that
-overflow to inf are refused too: no pagar-bench file holds them.
+overflow to inf are refused too: no pagar-bench file holds them. Weights somebody else
+wrote go through :func:`read_safetensors` the same way: size capped before reading, a
+pickle or zip refused before any parser sees it, NaN and inf refused.
 """
 
 from __future__ import annotations
@@ -29,11 +31,14 @@ from typing import Any, Iterable, Iterator
 
 import numpy as np
 
-from pagar_bench.errors import CorruptFileError, PagarBenchError
+from pagar_bench.errors import CorruptFileError, PagarBenchError, UntrustedFileError
 
 #: Defaults of :func:`load_json_limited`: every pagar-bench JSON file is far below both.
 MAX_JSON_BYTES = 1 << 20
 MAX_JSON_DEPTH = 32
+#: Default cap of :func:`read_safetensors`: a learner's weights with their optimiser moments
+#: are a few MB on the suites' networks.
+MAX_SAFETENSORS_BYTES = 1 << 30
 
 
 class WriteError(PagarBenchError, OSError):
@@ -117,22 +122,80 @@ def load_json_limited(path: str | os.PathLike, max_bytes: int = MAX_JSON_BYTES, 
     learner.json, reward config.json, checkpoints, leaderboard submissions). Raises
     :class:`CorruptFileError`; a missing or unreadable file raises :class:`PagarBenchError`.
     """
+    what = what or str(path)
+    return parse_json_limited(read_limited(path, max_bytes, what=what, kind="a JSON file"), max_bytes, max_depth,
+                              what=what)
+
+
+def read_limited(path: str | os.PathLike, max_bytes: int, *, what: str | None = None, kind: str = "a file",
+                 fix: str = "not a pagar-bench file") -> bytes:
+    """The bytes of ``path``, refused (:class:`CorruptFileError`) when it is larger than
+    ``max_bytes``, checked by size before reading and again by what was read (the file may
+    grow meanwhile). A missing or unreadable file raises :class:`PagarBenchError`."""
     path = Path(path)
     what = what or str(path)
     try:
         size = path.stat().st_size
         if size > max_bytes:
-            raise CorruptFileError(f"{what}: {size:,} bytes, more than the {max_bytes:,} allowed; "
-                                   "not a pagar-bench file")
+            raise CorruptFileError(f"{what}: {size:,} bytes, more than the {max_bytes:,} allowed; {fix}")
         with open(path, "rb") as f:
-            raw = f.read(max_bytes + 1)  # the file may have grown since stat()
+            raw = f.read(max_bytes + 1)
     except FileNotFoundError:
         raise PagarBenchError(f"{what}: no such file") from None
     except IsADirectoryError:
-        raise PagarBenchError(f"{what}: is a directory, expected a JSON file") from None
+        raise PagarBenchError(f"{what}: is a directory, expected {kind}") from None
     except OSError as e:
         raise PagarBenchError(f"{what}: cannot be read ({e.strerror or e})") from None
-    return parse_json_limited(raw, max_bytes, max_depth, what=what)
+    if len(raw) > max_bytes:
+        raise CorruptFileError(f"{what}: more than the {max_bytes:,} bytes allowed; {fix}")
+    return raw
+
+
+def read_safetensors_bytes(path: str | os.PathLike, max_bytes: int = MAX_SAFETENSORS_BYTES, *, fix: str) -> bytes:
+    """The bytes of the safetensors file ``path``, read once with the size capped.
+
+    Nothing that is not safetensors gets further: a pickle or a zip (``torch.save``, an SB3
+    ``.zip``) renamed to it raises :class:`UntrustedFileError` (never unpickled); a file
+    without the 8-byte length and JSON header, :class:`CorruptFileError`. ``fix``: what the
+    reader should do instead, ending every message.
+    """
+    data = read_limited(path, max_bytes, kind="a safetensors file", fix=fix)
+    if data[:1] == b"\x80" or data[:2] == b"PK":
+        raise UntrustedFileError(f"{path}: this is a pickle or zip file (torch.save, SB3 .zip), not safetensors; "
+                                 f"pagar-bench never unpickles: {fix}")
+    if len(data) < 9 or data[8:9] != b"{":
+        raise CorruptFileError(f"{path}: not a safetensors file (no JSON header after the 8-byte length); {fix}")
+    return data
+
+
+def parse_safetensors(data: bytes, path: str | os.PathLike, *, fix: str, numpy: bool = False) -> dict[str, Any]:
+    """The tensors (torch, or numpy with ``numpy=True``) of safetensors ``data`` read from
+    ``path``; a malformed or truncated file, or a float tensor holding NaN or inf, raises
+    :class:`CorruptFileError`."""
+    from safetensors import SafetensorError
+
+    try:
+        if numpy:
+            from safetensors.numpy import load as load_bytes
+        else:
+            from safetensors.torch import load as load_bytes
+        tensors = load_bytes(data)
+    except (SafetensorError, ValueError, RuntimeError) as err:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise CorruptFileError(f"{path}: not a readable safetensors file ({first[:200]}); {fix}") from None
+    for key, value in tensors.items():
+        array = value if numpy else value.detach()
+        floating = np.issubdtype(array.dtype, np.floating) if numpy else array.is_floating_point()
+        if floating and not bool((np.isfinite(array) if numpy else array.isfinite()).all()):
+            raise CorruptFileError(f"{path}: tensor {key} holds NaN or inf; {fix}")
+    return tensors
+
+
+def read_safetensors(path: str | os.PathLike, max_bytes: int = MAX_SAFETENSORS_BYTES, *, fix: str,
+                     numpy: bool = False) -> dict[str, Any]:
+    """:func:`read_safetensors_bytes` then :func:`parse_safetensors`: the one way pagar-bench
+    reads weights it did not just write itself."""
+    return parse_safetensors(read_safetensors_bytes(path, max_bytes, fix=fix), path, fix=fix, numpy=numpy)
 
 
 @contextlib.contextmanager

@@ -944,10 +944,9 @@ def _space_from_description(desc: dict[str, Any], path: Path, name: str) -> spac
 
 
 def _load_weights(reward: LearnedReward, weights: Path) -> None:
-    try:
-        tensors = safetensors.torch.load_file(str(weights))
-    except Exception as e:  # safetensors raises its own error types for truncated headers
-        raise CorruptFileError(f"{weights}: not a readable safetensors file ({e}); save the reward again") from None
+    from pagar_bench.files import read_safetensors
+
+    tensors = read_safetensors(weights, fix="save the reward again")
     expected = reward.state_dict()
     missing = sorted(set(expected) - set(tensors))
     extra = sorted(set(tensors) - set(expected))
@@ -961,6 +960,4 @@ def _load_weights(reward: LearnedReward, weights: Path) -> None:
                 f"{weights}: tensor {key} has shape {tuple(tensors[key].shape)}, config.json implies "
                 f"{tuple(value.shape)}; save the reward again"
             )
-        if tensors[key].is_floating_point() and not bool(torch.isfinite(tensors[key]).all()):
-            raise CorruptFileError(f"{weights}: tensor {key} holds NaN or inf")
     reward.load_state_dict(tensors, strict=True)

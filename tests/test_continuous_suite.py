@@ -245,6 +245,15 @@ def test_train_resumes_from_its_checkpoint_and_exports_the_same_actions(tmp_path
     with pytest.raises(PagarBenchError, match="no actor of step 90; it has steps 60, 120, 180"):
         export(out, step=90)
 
+    from pagar_bench.experts.train_locomotion import snapshots
+
+    rows = snapshots(out, episodes=1)
+    assert [r["step"] for r in rows] == [60, 120, 180] and all(r["episodes"] == 1 for r in rows)
+    # the last snapshot is the checkpoint's actor: its mean over the same seeds is the final eval's
+    assert rows[-1]["mean_return"] == pytest.approx(second["final_return"], rel=1e-4)
+    assert all(r["success_rate"] in (0.0, 1.0) and r["min_return"] == r["mean_return"] for r in rows)
+    assert json.loads((out / "snapshots.json").read_text())["rows"] == rows
+
 
 def test_weight_loader_refuses_anything_but_safetensors(tmp_path):
     zipped = tmp_path / "model.zip"

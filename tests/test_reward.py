@@ -148,7 +148,7 @@ def test_load_never_unpickles_a_pickle_named_model_safetensors(envs, tmp_path):
     reward.save(tmp_path / "reward")
     marker = tmp_path / "pwned"
     torch.save({"weights": _CreatesMarker(marker)}, tmp_path / "reward" / "model.safetensors")
-    with pytest.raises(CorruptFileError, match="not a readable safetensors file"):
+    with pytest.raises(UntrustedFileError, match="pickle or zip file .* never unpickles: save the reward again"):
         LearnedReward.load(tmp_path / "reward")
     assert not marker.exists()
 

@@ -150,7 +150,8 @@ def _is_live(kind: str, path: Path, marker: Path) -> bool:
 KINDS = ["pickle", "torch.save", "sb3-zip"]
 
 
-# (case, what is copied from `valid`, file replaced by the payload, how it is loaded, expected error)
+# (case, what is copied from `valid`, file replaced by the payload, how it is loaded, expected error);
+# a payload under a .safetensors name is seen for what it is (pickle or zip magic): untrusted
 CASES = [
     ("demos file", None, "demos.npz", lambda p: Demonstrations.load(p / "demos.npz"), UntrustedFileError),
     ("reward file offered as a reward", None, "reward.pt", lambda p: LearnedReward.load(p / "reward.pt"),
@@ -160,15 +161,15 @@ CASES = [
     ("pickle beside no safetensors", "learner", "learner/reward/reward.pkl",
      lambda p: _strip_and_load_reward(p), UntrustedFileError),
     ("reward model.safetensors", "learner", "learner/reward/model.safetensors",
-     lambda p: LearnedReward.load(p / "learner" / "reward"), CorruptFileError),
+     lambda p: LearnedReward.load(p / "learner" / "reward"), UntrustedFileError),
     ("reward config.json", "learner", "learner/reward/config.json",
      lambda p: LearnedReward.load(p / "learner" / "reward"), CorruptFileError),
     ("SB3 zip offered as a learner", None, "policy.zip", lambda p: Learner.load(p / "policy.zip"), UntrustedFileError),
     ("learner dir of an SB3 model", None, "sb3/model.zip", lambda p: Learner.load(p / "sb3"), UntrustedFileError),
     ("learner weights.safetensors", "learner", "learner/weights.safetensors",
-     lambda p: Learner.load(p / "learner"), CorruptFileError),
+     lambda p: Learner.load(p / "learner"), UntrustedFileError),
     ("learner training_state.safetensors", "learner", "learner/training_state.safetensors",
-     lambda p: Learner.load(p / "learner"), CorruptFileError),
+     lambda p: Learner.load(p / "learner"), UntrustedFileError),
     ("learner.json", "learner", "learner/learner.json", lambda p: Learner.load(p / "learner"), CorruptFileError),
     ("run record", "run", "run/run.json", lambda p: records.load_run(p / "run" / "run.json"), CorruptFileError),
     ("submission", None, "submission.json", lambda p: publish.submit(p / "submission.json", into=p / "board"),
@@ -176,7 +177,7 @@ CASES = [
     ("checkpoint state.json", "killed", "killed/checkpoint/state.json",
      lambda p: training.resume(p / "killed", tensorboard=False), CorruptFileError),
     ("checkpoint weights", "killed", "killed/checkpoint/learner/weights.safetensors",
-     lambda p: training.resume(p / "killed", tensorboard=False), CorruptFileError),
+     lambda p: training.resume(p / "killed", tensorboard=False), UntrustedFileError),
 ]
 
 

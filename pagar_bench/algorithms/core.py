@@ -900,21 +900,13 @@ class Learner:
 
 
 def _read_safetensors(path: Path) -> dict[str, torch.Tensor]:
-    """The tensors of a safetensors file; anything else (a pickle, a truncated file) is refused unread."""
-    from safetensors.torch import load_file
-
+    """The tensors of a learner's safetensors file; anything else (a pickle, a truncated file) is refused unread."""
     from pagar_bench.errors import CorruptFileError
+    from pagar_bench.files import read_safetensors
 
     if not path.is_file():
         raise CorruptFileError(f"{path} is missing; save the learner again")
-    try:
-        tensors = load_file(str(path))
-    except Exception as e:  # safetensors raises its own error types (header, size, dtype)
-        raise CorruptFileError(f"{path}: not a readable safetensors file ({str(e)[:200]}); save the learner again") from None
-    for key, value in tensors.items():
-        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
-            raise CorruptFileError(f"{path}: tensor {key} holds NaN or inf")
-    return tensors
+    return read_safetensors(path, fix="save the learner again")
 
 
 class PPOImitation(Learner):

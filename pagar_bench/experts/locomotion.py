@@ -36,32 +36,22 @@ class ExpertNotTrainedError(PagarBenchError):
 MAX_WEIGHTS_BYTES = 64 << 20  # a [256, 256] actor is ~0.3 MB; far more is not an exported actor
 
 
+EXPORT_FIX = "export a trained model with `python -m pagar_bench.experts.train_locomotion export`"
+
+
 def _read_safetensors_file(path: Path) -> bytes:
-    """The bytes of a safetensors file, read once (size capped by stat before reading);
-    anything that is not a safetensors file is refused before any parser sees it."""
+    """The bytes of an actor's safetensors file, read once (size capped, pickles and zips
+    refused before any parser sees them: :func:`pagar_bench.files.read_safetensors_bytes`)."""
+    from pagar_bench.files import read_safetensors_bytes
+
     if path.suffix != ".safetensors":
         raise PagarBenchError(
             f"{path}: expert weights are read only from .safetensors files (got {path.suffix or 'no suffix'}); "
-            "export a trained model with `python -m pagar_bench.experts.train_locomotion export`"
+            + EXPORT_FIX
         )
     if not path.is_file():
         raise PagarBenchError(f"{path}: no such weights file")
-    size = path.stat().st_size
-    if size > MAX_WEIGHTS_BYTES:
-        raise PagarBenchError(f"{path}: {size:,} bytes, more than the {MAX_WEIGHTS_BYTES:,} an exported actor may have")
-    with open(path, "rb") as f:
-        data = f.read(MAX_WEIGHTS_BYTES + 1)  # the file may have grown since stat()
-    if len(data) > MAX_WEIGHTS_BYTES:
-        raise PagarBenchError(f"{path}: more than the {MAX_WEIGHTS_BYTES:,} bytes an exported actor may have")
-    head = data[:9]
-    if head[:1] == b"\x80" or head[:2] == b"PK":
-        raise PagarBenchError(
-            f"{path}: this is a pickle or zip (SB3 .zip) file renamed .safetensors; pagar-bench never "
-            "unpickles expert weights: export the model with `python -m pagar_bench.experts.train_locomotion export`"
-        )
-    if len(head) < 9 or head[8:9] != b"{":
-        raise PagarBenchError(f"{path}: not a safetensors file (no JSON header after the 8-byte length)")
-    return data
+    return read_safetensors_bytes(path, MAX_WEIGHTS_BYTES, fix=EXPORT_FIX)
 
 
 def _number_list(card: dict, key: str, card_path: Path) -> np.ndarray:
@@ -109,8 +99,7 @@ class MLPActor:
         (``obs_dim`` -> hidden -> action) and the action box must have one bound per action.
         Anything else raises :class:`PagarBenchError` with the reason.
         """
-        from safetensors import SafetensorError
-        from safetensors.numpy import load as load_bytes
+        from pagar_bench.files import parse_safetensors
 
         path = Path(path)
         data = _read_safetensors_file(path)
@@ -133,10 +122,7 @@ class MLPActor:
         if isinstance(obs_dim, bool) or not isinstance(obs_dim, int) or obs_dim < 1:
             raise PagarBenchError(f"{card_path}: 'obs_dim' must be a positive integer, got {obs_dim!r:.80}")
         low, high = _number_list(card, "action_low", card_path), _number_list(card, "action_high", card_path)
-        try:
-            tensors = load_bytes(data)
-        except (SafetensorError, ValueError) as err:
-            raise PagarBenchError(f"{path}: not a readable safetensors file ({str(err).splitlines()[0]})") from None
+        tensors = parse_safetensors(data, path, fix=EXPORT_FIX, numpy=True)
         layers, width = [], obs_dim
         for name in names:
             w, b = tensors.get(f"{name}.weight"), tensors.get(f"{name}.bias")

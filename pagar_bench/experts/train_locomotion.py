@@ -20,7 +20,9 @@ Each checkpoint also leaves its actor in ``OUT/actors/<name>-<step>.safetensors`
 so the expert that ships need not be the last one.
 ``export`` writes the actor of ``OUT``'s latest checkpoint (or a finished run) as
 ``OUT/<name>.safetensors`` + card, or with ``--step N`` the snapshot of step N;
-``--install`` copies both into the package
+``snapshots`` compares the actors of ``OUT/actors/`` on more training-range episodes than a
+checkpoint's evaluation (held-out seeds stay for the shipped expert's table); ``--install``
+copies both into the package
 (``pagar_bench/experts/weights/``), where :mod:`pagar_bench.experts.locomotion` loads them as
 the task's expert. Checkpoints are SB3's own format (a zip with pickled parts, and a pickled
 replay buffer): they are this machine's working files, read back only by ``train`` from the
@@ -418,6 +420,46 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
     return path
 
 
+def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
+    """Each actor snapshot of ``out`` played on ``episodes`` training-range seeds (the ones the
+    checkpoint evaluations use, and more): its step, mean/std/min return and the share of
+    episodes that meet the task's success predicate. Also written to ``out/snapshots.json``."""
+    from pagar_bench.acceptance import play_episode
+    from pagar_bench.experts.locomotion import MLPActor
+    from pagar_bench.files import load_json_limited, write_json_atomic
+    from pagar_bench.tasks import spec
+
+    out = Path(out)
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise PagarBenchError(f"--episodes must be a positive integer, got {episodes!r}")
+    ckpt = _checkpoint_dir(out)
+    if ckpt is None:
+        raise PagarBenchError(f"{out}: no training run here (train --out {out} first)")
+    config = LocomotionTrainConfig(**load_json_limited(ckpt / "state.json")["config"])
+    name = config.task_name().lower()
+    paths = sorted((out / ACTORS).glob(f"{name}-*.safetensors"), key=lambda p: int(p.stem.rsplit("-", 1)[1]))
+    if not paths:
+        raise PagarBenchError(f"{out}/{ACTORS} holds no actor snapshots (checkpoints write them)")
+    task = spec(config.task)
+    threshold = getattr(task.success, "threshold", None)
+    env = task.make()
+    rows = []
+    for path in paths:
+        actor, _ = MLPActor.load(path)
+        returns = np.array([play_episode(env, actor, s)[0] for s in _eval_seeds(config, episodes)])
+        row = {"step": int(path.stem.rsplit("-", 1)[1]), "episodes": episodes, "mean_return": float(returns.mean()),
+               "std_return": float(returns.std()), "min_return": float(returns.min()),
+               "success_rate": None if threshold is None else float(np.mean(returns >= threshold))}
+        rows.append(row)
+        success = "" if threshold is None else f", success {row['success_rate']:.2f} (return >= {threshold:g})"
+        _log(f"step {row['step']:>9,}: return {row['mean_return']:.1f} +- {row['std_return']:.1f} "
+             f"(min {row['min_return']:.1f}){success}")
+    env.close()
+    write_json_atomic(out / "snapshots.json", {"task": config.task, "seeds": "training range, train_seed(seed, 99000 + i)",
+                                               "rows": rows})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pagar_bench.experts.train_locomotion",
                                      description=__doc__.split("\n")[0])
@@ -438,6 +480,9 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--install", action="store_true", help="copy into pagar_bench/experts/weights/")
     e.add_argument("--step", type=int, default=None,
                    help="export the actor a checkpoint of this step left in OUT/actors/ (default: the latest)")
+    n = sub.add_parser("snapshots", help="compare the actors every checkpoint left (training-range seeds)")
+    n.add_argument("out", type=Path)
+    n.add_argument("--episodes", type=int, default=20)
     args = parser.parse_args(argv)
     try:
         if args.command == "train":
@@ -452,6 +497,8 @@ def main(argv: list[str] | None = None) -> int:
             command = "python -m pagar_bench.experts.train_locomotion " + " ".join(
                 shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
             train(config, args.out, command=command)
+        elif args.command == "snapshots":
+            snapshots(args.out, episodes=args.episodes)
         else:
             print(export(args.out, install=args.install, step=args.step))
     except PagarBenchError as err:
