@@ -172,15 +172,13 @@ def parse_safetensors(data: bytes, path: str | os.PathLike, *, fix: str, numpy: 
     """The tensors (torch, or numpy with ``numpy=True``) of safetensors ``data`` read from
     ``path``; a malformed or truncated file, or a float tensor holding NaN or inf, raises
     :class:`CorruptFileError`."""
-    from safetensors import SafetensorError
-
+    if numpy:
+        from safetensors.numpy import load as load_bytes
+    else:
+        from safetensors.torch import load as load_bytes
     try:
-        if numpy:
-            from safetensors.numpy import load as load_bytes
-        else:
-            from safetensors.torch import load as load_bytes
         tensors = load_bytes(data)
-    except (SafetensorError, ValueError, RuntimeError) as err:
+    except Exception as err:  # safetensors raises its own types (header, size, dtype), torch RuntimeError
         first = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise CorruptFileError(f"{path}: not a readable safetensors file ({first[:200]}); {fix}") from None
     for key, value in tensors.items():
