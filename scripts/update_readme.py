@@ -81,7 +81,9 @@ def table_experts_trained() -> str:
     return ("\n".join(rows) + f"\n\n{seeds}, deterministic actions. Experts are trained by "
             "`python -m pagar_bench.experts.train_locomotion train --task ID --out runs/experts/NAME` (TQC, "
             "rl-baselines3-zoo's MuJoCo hyperparameters, 1M steps) and shipped with "
-            "`... export runs/experts/NAME --install`; a task marked *not trained yet* raises a clear error "
+            "`... export runs/experts/NAME --install` (its latest checkpoint; `--step N`: the actor checkpoint N left, "
+            "picked with `... snapshots runs/experts/NAME` on training-range seeds, the frames column says which); "
+            "a task marked *not trained yet* raises a clear error "
             "from `make_expert` naming that command. Produced by `python benchmarks/experts_continuous.py`.")
 
 
