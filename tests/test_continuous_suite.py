@@ -247,6 +247,7 @@ def test_train_resumes_from_its_checkpoint_and_exports_the_same_actions(tmp_path
 
     from pagar_bench.experts.train_locomotion import snapshots
 
+    (out / "actors" / "hopper-best.safetensors").write_bytes(b"")  # not a snapshot's name: ignored
     rows = snapshots(out, episodes=1)
     assert [r["step"] for r in rows] == [60, 120, 180] and all(r["episodes"] == 1 for r in rows)
     # the last snapshot is the checkpoint's actor: its mean over the same seeds is the final eval's

@@ -242,6 +242,14 @@ def _snapshot_path(out: Path, config: LocomotionTrainConfig, step: int) -> Path:
     return out / ACTORS / f"{config.task_name().lower()}-{step}.safetensors"
 
 
+def _snapshot_steps(out: Path, config: LocomotionTrainConfig) -> list[int]:
+    """The steps of the actor snapshots in ``out/actors/``, ascending (other files ignored)."""
+    import re
+
+    pattern = re.compile(rf"{re.escape(config.task_name().lower())}-(\d+)\.safetensors")
+    return sorted(int(m[1]) for p in (out / ACTORS).glob("*.safetensors") if (m := pattern.fullmatch(p.name)))
+
+
 def _card(config: LocomotionTrainConfig, out: Path, frames: int, evals: list, wall_s: float,
           result: dict | None) -> dict:
     """The training half of an exported actor's card (``result``: the finished run's record)."""
@@ -407,7 +415,7 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
     else:
         path = _snapshot_path(out, config, step)
         if not path.is_file():
-            have = sorted(int(p.stem.rsplit("-", 1)[1]) for p in (out / ACTORS).glob(f"{name}-*.safetensors"))
+            have = _snapshot_steps(out, config)
             raise PagarBenchError(f"{out} has no actor of step {step:,}; it has steps "
                                   f"{', '.join(f'{h:,}' for h in have) or 'none'}")
         MLPActor.load(path)  # its card and hash check out before it goes anywhere
@@ -436,18 +444,17 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
     if ckpt is None:
         raise PagarBenchError(f"{out}: no training run here (train --out {out} first)")
     config = LocomotionTrainConfig(**load_json_limited(ckpt / "state.json")["config"])
-    name = config.task_name().lower()
-    paths = sorted((out / ACTORS).glob(f"{name}-*.safetensors"), key=lambda p: int(p.stem.rsplit("-", 1)[1]))
-    if not paths:
+    steps = _snapshot_steps(out, config)
+    if not steps:
         raise PagarBenchError(f"{out}/{ACTORS} holds no actor snapshots (checkpoints write them)")
     task = spec(config.task)
     threshold = getattr(task.success, "threshold", None)
     env = task.make()
     rows = []
-    for path in paths:
-        actor, _ = MLPActor.load(path)
+    for step in steps:
+        actor, _ = MLPActor.load(_snapshot_path(out, config, step))
         returns = np.array([play_episode(env, actor, s)[0] for s in _eval_seeds(config, episodes)])
-        row = {"step": int(path.stem.rsplit("-", 1)[1]), "episodes": episodes, "mean_return": float(returns.mean()),
+        row = {"step": step, "episodes": episodes, "mean_return": float(returns.mean()),
                "std_return": float(returns.std()), "min_return": float(returns.min()),
                "success_rate": None if threshold is None else float(np.mean(returns >= threshold))}
         rows.append(row)
