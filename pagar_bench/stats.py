@@ -19,8 +19,12 @@ Decisions:
   task's Definition-1 verdict in ``run["final"]``), with a Wilson 95% interval.
 - **Rectangles.** rliable's bootstrap needs the same number of runs on every task. An
   algorithm's matrix uses, on each task, its runs with the lowest seeds, as many as its
-  least-run task has (the others are counted as left out, never silently mixed in). An
-  algorithm with no run on some task of the board is not ranked.
+  least-run task has (the others are counted as left out, never silently mixed in). Where
+  tasks have fewer runs than others so far (a sweep under way), the ranking keeps the
+  task set whose rectangles hold the most runs: every task, without the algorithms lacking
+  one (listed as not ranked), or the tasks every algorithm has run at least k times (the
+  others listed as not in the ranking yet, their runs still in the per-task table). A
+  complete, even grid is ranked over all of it.
 - **Seeded, and independent of the company.** rliable draws from numpy's *global* RNG.
   Every bootstrap here runs inside :func:`seeded`, which seeds it from ``(seed, statistic,
   algorithm...)`` and restores the caller's state afterwards; an algorithm's interval
@@ -326,6 +330,47 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
     return out
 
 
+def _ranked_tasks(tasks: list[str], by_algo: dict[str, dict[str, list]]) -> list[str]:
+    """The tasks a board ranks over: of every task (the algorithms lacking one not ranked)
+    and, for each k, the tasks every algorithm has run k times or more (all algorithms
+    ranked), the choice whose rectangles hold the most runs; ties go to more tasks. A
+    complete, even grid is ranked over every task."""
+    def held(chosen: list[str]) -> int:
+        algos = [a for a in by_algo if all(t in by_algo[a] for t in chosen)]
+        return len(chosen) * sum(min(len(by_algo[a][t]) for t in chosen) for a in algos)
+
+    candidates = [tasks]
+    for k in sorted({min(len(ran.get(t, [])) for ran in by_algo.values()) for t in tasks} - {0}):
+        chosen = [t for t in tasks if all(len(ran.get(t, [])) >= k for ran in by_algo.values())]
+        if chosen and chosen not in candidates:
+            candidates.append(chosen)
+    return max(candidates, key=lambda c: (held(c), len(c)))
+
+
+def _per_task_row(task: str, algo: str, runs: Sequence[dict[str, Any]],
+                  success: tuple[float, float, float]) -> dict[str, Any]:
+    from pagar_bench.tasks.references import normalised_return
+
+    norm = [normalised_return(task, r["final"]["mean_return"]) for r in runs]
+    return {
+        "task": task, "algo": algo, "runs": len(runs),
+        "success": _triple(success),
+        "normalised_return": None if None in norm else round(float(np.mean(norm)), 6),
+        "acceptable": sum(bool(r["final"]["acceptable"]) for r in runs),
+        "budget": runs[0]["run"]["frames"],
+    }
+
+
+def partial_tasks_text(board: dict[str, Any]) -> str:
+    """The sentence naming the tasks left out of a board's ranking for now (``""`` if none)."""
+    if not board.get("partial_tasks"):
+        return ""
+    what = "; ".join(f"{short_task(p['task'])} (runs so far: "
+                     + ", ".join(f"{a} {n}" for a, n in sorted(p["runs"].items())) + ")" for p in board["partial_tasks"])
+    return (f"Not in the ranking yet, with fewer runs than the ranked tasks so far (or none of some algorithms): "
+            f"{what}; their runs are in the per-task table.")
+
+
 def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], *, reps: int = DEFAULT_REPS,
                   seed: int = 0) -> dict[str, Any]:
     """Everything one leaderboard shows, as plain JSON-able data (see the module doc)."""
@@ -336,6 +381,9 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     by_algo: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for r in records:
         by_algo.setdefault(r["algo"], {}).setdefault(r["task"], []).append(r)
+    ranked = _ranked_tasks(tasks, by_algo)
+    partial = [t for t in tasks if t not in ranked]
+    tasks = ranked
     unranked, used = [], {}
     for algo in sorted(by_algo):
         missing = [t for t in tasks if t not in by_algo[algo]]
@@ -343,7 +391,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
             unranked.append({"algo": algo, "reason": f"no run on {', '.join(missing)}",
                              "runs": sum(len(v) for v in by_algo[algo].values())})
             continue
-        n = min(len(v) for v in by_algo[algo].values())
+        n = min(len(by_algo[algo][t]) for t in tasks)
         used[algo] = {t: sorted(by_algo[algo][t], key=lambda r: r["seed"])[:n] for t in tasks}
 
     def matrix(algo: str, value: Callable[[dict[str, Any]], Any]) -> np.ndarray:
@@ -383,15 +431,15 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     per_task = []
     for t_i, task in enumerate(tasks):
         for algo in sorted(used):
-            runs = used[algo][task]
-            norm = [normalised_return(task, r["final"]["mean_return"]) for r in runs]
-            per_task.append({
-                "task": task, "algo": algo, "runs": len(runs),
-                "success": _triple(per_task_success[algo][t_i]),
-                "normalised_return": None if None in norm else round(float(np.mean(norm)), 6),
-                "acceptable": sum(bool(r["final"]["acceptable"]) for r in runs),
-                "budget": runs[0]["run"]["frames"],
-            })
+            per_task.append(_per_task_row(task, algo, used[algo][task], per_task_success[algo][t_i]))
+    partial_tasks = []
+    for task in partial:  # not ranked yet: each algorithm's runs of it, in the per-task table
+        ran = {a: sorted(by_algo[a][task], key=lambda r: r["seed"]) for a in sorted(by_algo) if task in by_algo[a]}
+        means = task_means({a: np.array([[r["final"]["success_rate"]] for r in rs]) for a, rs in ran.items()},
+                           reps=reps, seed=seed_for(seed, "partial task", task))
+        for algo, runs in ran.items():
+            per_task.append(_per_task_row(task, algo, runs, means[algo][0]))
+        partial_tasks.append({"task": task, "runs": {a: len(rs) for a, rs in ran.items()}})
     pairs = improvement(success, reps=reps, seed=seed) if len(used) > 1 else {}
     claims = check_claims(suite, by_algo, reps=reps, seed=seed)
     prof = profiles(success, reps=reps, seed=seed)
@@ -409,6 +457,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
         "reps": reps, "seed": seed,
         "entries": entries,
         "unranked": unranked,
+        "partial_tasks": partial_tasks,
         "per_task": per_task,
         "improvement": [{"x": x, "y": y, "p": _triple(v)} for (x, y), v in sorted(pairs.items())],
         "claims": claims,
@@ -557,6 +606,8 @@ def board_markdown(board: dict[str, Any], heading: str = "###") -> str:
     if board["unranked"]:
         parts += ["", "Not ranked: " + "; ".join(f"{md_escape(u['algo'])} ({md_escape(u['reason'])})"
                                                  for u in board["unranked"]) + "."]
+    if partial_tasks_text(board):
+        parts += ["", md_escape(partial_tasks_text(board))]
     parts += ["", "Per task:", "", markdown_table(PER_TASK_COLUMNS, per_task_rows(board))]
     if len(board["entries"]) > 1:
         header, rows = improvement_rows(board)

@@ -128,6 +128,28 @@ def test_uneven_seed_counts_use_the_lowest_seeds_on_every_task_and_say_how_many_
     assert "(1 left out)" in stats.leaderboard_rows({"entries": [gail]})[0][-1]
 
 
+def test_a_task_with_fewer_runs_so_far_waits_beside_the_ranking_until_it_holds_as_much():
+    s9n1 = "PAGAR/SimpleCrossingS9N1-v0"
+
+    def board(s9n1_seeds):
+        records = [r for r in _board_records() if r["algo"] != "vail" and (r["task"] != s9n1 or r["seed"] < s9n1_seeds)]
+        return stats.analyse(records, reps=REPS)[0]
+
+    # a sweep under way: 4 seeds of DoorKey against 1 of S9N1 a side. Ranking over both would
+    # hold 2 x (1 + 1) runs, over DoorKey alone 4 + 4: DoorKey it is, S9N1 beside it
+    early = board(1)
+    assert early["tasks"] == ["PAGAR/DoorKey-6x6-v0"] and early["unranked"] == []
+    assert [e["runs_per_task"] for e in early["entries"]] == [4, 4]
+    assert early["partial_tasks"] == [{"task": s9n1, "runs": {"gail": 1, "pagar-gail": 1}}]
+    assert {(r["task"], r["algo"], r["runs"]) for r in early["per_task"]} >= {(s9n1, "gail", 1), (s9n1, "pagar-gail", 1)}
+    text = stats.board_markdown(early)
+    assert "Not in the ranking yet" in text and "SimpleCrossingS9N1-v0 (runs so far: gail 1, pagar-gail 1)" in text
+    # at 2 seeds both ways hold 8 runs: the tie goes to more tasks
+    later = board(2)
+    assert later["tasks"] == ["PAGAR/DoorKey-6x6-v0", s9n1] and later["partial_tasks"] == []
+    assert [e["runs_per_task"] for e in later["entries"]] == [2, 2] and "Not in the ranking" not in stats.board_markdown(later)
+
+
 def test_runs_off_a_suite_budget_go_to_the_custom_board_and_boards_split_by_demos():
     records = [make_record(seed=s, frames=1000, demos=d) for s in range(2) for d in (1, 10)]
     boards = stats.analyse(records, reps=REPS)
