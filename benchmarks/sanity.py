@@ -85,14 +85,14 @@ def plot(records: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
     import matplotlib.ticker
 
-    from pagar_bench.tasks.references import normalised_return
+    from pagar_bench.tasks.references import normalised_return, reference_returns
 
     panels = sorted({(r["task"], r["demos"]["episodes"]) for r in records})
     if not panels:
         return
     # a third row, normalised return against env frames, where the tasks have reference returns
     # (a return threshold's success rate hides how far below it a locomotion policy is)
-    with_return = all(normalised_return(task, 0.0) is not None for task, _ in panels)
+    with_return = all(reference_returns(task) is not None for task, _ in panels)
     rows = 3 if with_return else 2
     fig, axes = plt.subplots(rows, len(panels), figsize=(4.2 * len(panels), 3.2 * rows), squeeze=False)
     algos = sorted({r["algo"] for r in records})

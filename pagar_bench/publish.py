@@ -427,8 +427,8 @@ def index_markdown(boards: Sequence[dict[str, Any]], n_runs: int, published: dic
         if progress:
             parts += [stats.md_escape(progress), ""]
         for board in (b for b in boards if b["suite"] == suite):
-            parts += [f"**{stats.md_escape(board['title'])}**: {', '.join(stats.short_task(t) for t in board['tasks'])}",
-                      "", stats.markdown_table(stats.LEADERBOARD_COLUMNS, stats.leaderboard_rows(board)), ""]
+            parts += stats.ranking_summary(
+                board, f"**{stats.md_escape(board['title'])}**: {', '.join(stats.short_task(t) for t in board['tasks'])}")
         claims = stats.claims_markdown([b for b in boards if b["suite"] == suite], heading="###")
         if claims:
             parts += [claims, ""]

@@ -594,6 +594,15 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return "\n".join(lines)
 
 
+def ranking_summary(board: dict[str, Any], head: str) -> list[str]:
+    """Markdown lines of a board in brief (the leaderboards' index, the README): ``head``, the
+    ranking table and, mid-sweep, the tasks waiting beside it."""
+    parts = [head, "", markdown_table(LEADERBOARD_COLUMNS, leaderboard_rows(board)), ""]
+    if partial_tasks_text(board):
+        parts += [md_escape(partial_tasks_text(board)), ""]
+    return parts
+
+
 def board_markdown(board: dict[str, Any], heading: str = "###") -> str:
     """One board as Markdown: the leaderboard, the per-task table, probability of improvement."""
     tasks = ", ".join(short_task(t) for t in board["tasks"])

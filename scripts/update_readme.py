@@ -125,11 +125,8 @@ def table_leaderboard() -> str:
     parts = []
     for board in data["boards"]:
         tasks = ", ".join(stats.short_task(t) for t in board["tasks"])
-        parts += [f"**{stats.md_escape(board['title'])}** ({stats.md_escape(tasks)}; "
-                  f"[full leaderboard](leaderboards/{board['suite']}.md)):", "",
-                  stats.markdown_table(stats.LEADERBOARD_COLUMNS, stats.leaderboard_rows(board)), ""]
-        if stats.partial_tasks_text(board):
-            parts += [stats.md_escape(stats.partial_tasks_text(board)), ""]
+        parts += stats.ranking_summary(board, f"**{stats.md_escape(board['title'])}** ({stats.md_escape(tasks)}; "
+                                              f"[full leaderboard](leaderboards/{board['suite']}.md)):")
     claims = stats.claim_rows([b for b in data["boards"] if b["suite"] == "minigrid"])
     if claims:
         parts += ["**The paper's claim on its MiniGrid tasks, against our runs** (P(candidate > baseline) "

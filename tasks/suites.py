@@ -145,9 +145,9 @@ SUITES: dict[str, Suite] = {
         ),
         Suite(
             name="hopper",
-            # measured on this machine (2 busy cores): GAIL/VAIL/PAGAR/f-IRL ~1k frames/s, IQ-Learn
-            # (one SAC-style update per frame) ~190: 300k frames is ~5 min a run for the first,
-            # ~26 for IQ-Learn, 18 + 3 runs in about 80 min of both cores
+            # sized from a probe on this machine (2 busy cores: GAIL/VAIL/PAGAR/f-IRL ~1k frames/s,
+            # IQ-Learn, one SAC-style update per frame, ~190); measured at 300k frames with 2
+            # workers: ~2.5 min a run for the first, ~20 for IQ-Learn, all 15 + 3 runs in 58 min
             tasks={"PAGAR/Hopper-v0": 300_000},
             algos=ALL_ALGOS, demos=(10,), seeds=(0, 1, 2), checkpoints=10,
             # a Hopper episode is up to 1000 steps: 10 episodes a checkpoint keep evaluation cheap
