@@ -1,0 +1,59 @@
+"""The wheel ships every module and data file of the package (pyproject's setuptools tables).
+
+Building a wheel here would need setuptools >= 77 in the test venv; instead the tables are
+checked against the tree: every folder holding a module or a data file is a listed package
+(setuptools warns and drops the folder otherwise), and every data file matches one of its
+package's package-data globs (the expert weights, the run schema, the reference returns).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+SKIP = {"__pycache__"}
+
+
+def _setuptools_tables() -> tuple[dict[str, Path], list[str], dict[str, list[str]]]:
+    table = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    package_dir = {name: ROOT / path for name, path in table["package-dir"].items()}
+    return package_dir, table["packages"], table["package-data"]
+
+
+def _shipped_folders(package_dir: dict[str, Path]) -> dict[str, Path]:
+    """Dotted name -> folder, for every folder under a package root that holds a file."""
+    folders: dict[str, Path] = {}
+    for root_name, root in package_dir.items():
+        for folder in [root, *sorted(p for p in root.rglob("*") if p.is_dir())]:
+            parts = folder.relative_to(root).parts
+            if SKIP & set(parts) or not any(child.is_file() for child in folder.iterdir()):
+                continue
+            folders[".".join((root_name, *parts))] = folder
+    return folders
+
+
+def test_every_folder_with_files_is_a_listed_package():
+    package_dir, packages, _ = _setuptools_tables()
+    folders = _shipped_folders(package_dir)
+    assert "pagar_bench.experts.weights" in folders and "pagar_bench.schemas" in folders
+    missing = sorted(set(folders) - set(packages))
+    assert not missing, f"add to [tool.setuptools] packages: {missing}"
+    stale = sorted(set(packages) - set(folders))
+    assert not stale, f"listed packages without a folder: {stale}"
+
+
+def test_every_data_file_matches_its_package_data():
+    package_dir, _, package_data = _setuptools_tables()
+    unshipped = []
+    for name, folder in _shipped_folders(package_dir).items():
+        globs = package_data.get(name, [])
+        for path in sorted(folder.iterdir()):
+            if path.is_file() and path.suffix != ".py" and not any(fnmatch.fnmatch(path.name, g) for g in globs):
+                unshipped.append(str(path.relative_to(ROOT)))
+    assert not unshipped, f"data files no package-data glob ships: {unshipped}"
+    # the files the package reads at run time are among them
+    for needed in ("pagar_bench/experts/weights/hopper.safetensors", "pagar_bench/schemas/run.schema.json",
+                   "tasks/reference_returns.json"):
+        assert (ROOT / needed).is_file()
