@@ -85,6 +85,22 @@ Decisions beyond ALGORITHMS.md:
 - the off-policy protagonist term on B_A uses dual-clip PPO (``off_policy_dual_clip``):
   pi_P / pi_A is far from 1 on most of another policy's samples, and without the bound the
   negative-advantage samples dominated the protagonist's update.
+
+Known properties, found in review and kept as they are (changing them would change every
+PAGAR record of the leaderboard mid-sweep; each is a candidate for a later, re-run change):
+- the protagonist's update pays the entropy bonus on B_P and again on B_A
+  (:func:`core.ppo_update` adds it per rollout), so its effective ``ent_coef`` is twice the
+  antagonist's and GAIL's; one gradient-norm clip covers both terms;
+- the regret's importance ratios are taken after the two PPO updates, on samples the
+  policies drew before them (PPO's clip keeps the drift small);
+- the regret sees rewards after the clamp to [-reward_clip, reward_clip], where it has no
+  gradient. On DoorKey-6x6 with 1 demo the discriminator saturates: in the final learners
+  of the leaderboard's 5 seeds, 83-91% of B_P's and B_A's rewards sit at -10, c sits at its
+  ceiling 0.1 (J_IRL ~0.12), and the protagonist's critic has collapsed to a constant
+  (V ~-314 with no spread). The antagonist, trained as GAIL is, fails as much (0.00-0.22
+  success), and GAIL itself is at 0.10 on average at 300k frames, the protagonist's
+  budget: PAGAR-GAIL's low 1-demo score there is mostly its half budget plus this
+  saturation, not the regret steering it wrong.
 """
 
 from __future__ import annotations
