@@ -148,7 +148,8 @@ def test_dual_clip_bounds_the_off_policy_term_of_negative_advantages():
 
 @pytest.mark.parametrize("mode", ["corrected", "log-pi-A", "discriminator"])
 def test_policies_reward_adds_the_log_prob_corrections_of_each_mode(monkeypatch, mode):
-    learner = _learner(policy_reward=mode)
+    # the rewards GAE sees, before PPO's return scaling (tested on its own below)
+    learner = _learner(policy_reward=mode, normalize_reward=False)
     antagonist = learner.antagonist.policy
     seen = []
     real_gae = pagar_module.compute_gae
@@ -187,6 +188,24 @@ def test_policy_reward_defaults_to_corrected_for_minigrid_discriminators_only():
     assert PAGARConfig.for_task(minigrid, irl="firl").policy_reward == "discriminator"
     assert PAGARConfig.for_task(mujoco, irl="gail").policy_reward == "discriminator"
     assert PAGAR(TASK, demos=1, irl="firl", **TINY).config.policy_reward == "discriminator"
+
+
+def test_rewards_are_return_normalised_for_ppo_on_minigrid_and_for_firl():
+    from pagar_bench.algorithms.gail import GAIL, AdversarialConfig
+
+    minigrid, mujoco = spec(TASK), spec("PAGAR/InvertedPendulum-v0")
+    assert AdversarialConfig.for_task(minigrid).normalize_reward
+    assert not AdversarialConfig.for_task(mujoco).normalize_reward
+    for irl in ("gail", "vail", "firl"):
+        assert PAGARConfig.for_task(minigrid, irl=irl).normalize_reward
+    assert PAGARConfig.for_task(mujoco, irl="firl").normalize_reward
+    assert not PAGARConfig.for_task(mujoco, irl="gail").normalize_reward
+    assert not PAGARConfig.for_task(minigrid, irl="gail", normalize_reward=False).normalize_reward
+    # the learners build their configs through for_task, and the scaler does scale
+    learner = GAIL(TASK, demos=1, **TINY)
+    assert learner.config.normalize_reward
+    learner.learn(learner.config.n_envs * learner.config.n_steps)
+    assert learner.scaler.count > 1 and learner.scaler.var != 1.0
 
 
 def test_unknown_policy_reward_is_refused():

@@ -10,7 +10,23 @@ Decisions beyond ALGORITHMS.md:
   library does), so PPO always sees the current reward;
 - tasks where termination is failure (MuJoCo locomotion, InvertedPendulum) default to the
   ``-log(D)`` transform: with the signed default a negative reward makes falling over
-  attractive, the well-known termination bias of adversarial IL.
+  attractive, the well-known termination bias of adversarial IL;
+- on MiniGrid, PPO is trained on the reward divided by the running standard deviation of
+  its discounted return (``normalize_reward``, SB3's ``VecNormalize(norm_reward=True)``; the
+  learned and exported reward stays r, and f-IRL already did this). Without it, with 1
+  demonstration the discriminator saturates and most policy rewards sit at the clamp
+  (-10), returns run to about -400, and the critic's tanh head collapses to a constant
+  (V ~-314 with no spread, in the final PAGAR-GAIL learners of the leaderboard's DoorKey-6x6
+  runs), so PPO learns from a flat time penalty. DoorKey-6x6, 1 demo, 600k frames, final
+  held-out success over 100 episodes, without -> with it (records in
+  ``benchmarks/results/normalize_reward/``; seed 0's runs without it are the leaderboard's
+  first ones, seeds 100-101 are outside the leaderboard's seeds): GAIL seed 0 0.52 -> 1.00
+  (1.00 from 301k frames on), seed 100 1.00 (from 501k) -> 1.00 (from 200k), seed 101 ->
+  1.00; PAGAR-GAIL seed 0 0.11 -> 1.00, seed 100 0.03 -> 0.19, seed 101 -> 0.85; with it, seed
+  100: VAIL 1.00 from 200k frames (its leaderboard seeds 0-4 without it: 1.00 from 400k-500k),
+  PAGAR-VAIL 1.00 from 251k protagonist frames (without it, seeds 0-4: 0.09-1.00). VAIL and
+  PAGAR-VAIL get it too, so each PAGAR and its base method train PPO alike. The scale is positive,
+  so the optimal policy is unchanged.
 """
 
 from __future__ import annotations
@@ -47,6 +63,8 @@ class AdversarialConfig(PPOConfig):
         base = PPOConfig.for_task(task).__dict__.copy()
         if task.family in ("mujoco",):
             base["transform"] = "-log(D)"
+        # MiniGrid: PPO sees the reward over its return's running std (module docstring)
+        base["normalize_reward"] = task.family == "minigrid"
         base.update(overrides)
         return cls(**base)
 

@@ -95,12 +95,13 @@ PAGAR record of the leaderboard mid-sweep; each is a candidate for a later, re-r
   policies drew before them (PPO's clip keeps the drift small);
 - the regret sees rewards after the clamp to [-reward_clip, reward_clip], where it has no
   gradient. On DoorKey-6x6 with 1 demo the discriminator saturates: in the final learners
-  of the leaderboard's 5 seeds, 83-91% of B_P's and B_A's rewards sit at -10, c sits at its
-  ceiling 0.1 (J_IRL ~0.12), and the protagonist's critic has collapsed to a constant
-  (V ~-314 with no spread). The antagonist, trained as GAIL is, fails as much (0.00-0.22
-  success), and GAIL itself is at 0.10 on average at 300k frames, the protagonist's
-  budget: PAGAR-GAIL's low 1-demo score there is mostly its half budget plus this
-  saturation, not the regret steering it wrong.
+  of the leaderboard's first 5 seeds (made before ``normalize_reward`` was on for
+  MiniGrid), 83-91% of B_P's and B_A's rewards sit at -10, c sits at its ceiling 0.1
+  (J_IRL ~0.12), and the protagonist's critic had collapsed to a constant (V ~-314 with
+  no spread). The antagonist, trained as GAIL is, failed as much (0.00-0.22 success), and
+  GAIL itself was at 0.10 on average at 300k frames, the protagonist's budget. The
+  critic's collapse is what ``normalize_reward`` now prevents (gail.py's docstring); the
+  saturation, and with it the regret's missing gradient, remain.
 """
 
 from __future__ import annotations
@@ -143,8 +144,9 @@ class PAGARConfig(AdversarialConfig):
     @classmethod
     def for_task(cls, task: TaskSpec, **overrides: Any) -> "PAGARConfig":
         base = AdversarialConfig.for_task(task).__dict__.copy()
-        # f-IRL's reward has no fixed scale (it drifts to the clamp): PPO needs it scaled
-        base["normalize_reward"] = overrides.get("irl") == "firl"
+        # f-IRL's reward has no fixed scale (it drifts to the clamp): PPO needs it scaled; on
+        # MiniGrid GAIL's and VAIL's discriminator rewards are scaled too (gail.py's docstring)
+        base["normalize_reward"] = base["normalize_reward"] or overrides.get("irl") == "firl"
         # the log-prob corrections are read from the authors' MiniGrid code, for a discriminator
         # over (s, a); f-IRL's reward is state-only and Gaussian log-densities are unbounded
         corrected = task.family == "minigrid" and overrides.get("irl", "gail") != "firl"
