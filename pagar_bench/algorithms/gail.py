@@ -25,7 +25,8 @@ Decisions beyond ALGORITHMS.md:
   1.00; PAGAR-GAIL seed 0 0.11 -> 1.00, seed 100 0.03 -> 0.19, seed 101 -> 0.85; with it, seed
   100: VAIL 1.00 from 200k frames (its leaderboard seeds 0-4 without it: 1.00 from 400k-500k),
   PAGAR-VAIL 1.00 from 251k protagonist frames (without it, seeds 0-4: 0.09-1.00). VAIL and
-  PAGAR-VAIL get it too, so each PAGAR and its base method train PPO alike. The scale is positive,
+  PAGAR-VAIL get it too, so each PAGAR and its base method train PPO alike. With 10 demos
+  it costs nothing seen: PAGAR-GAIL seed 100 1.00 from 51k protagonist frames. The scale is positive,
   so the optimal policy is unchanged.
 """
 
