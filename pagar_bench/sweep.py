@@ -71,7 +71,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 from pagar_bench.errors import CorruptFileError, PagarBenchError
-from pagar_bench.files import atomic_dir, write_json_atomic
+from pagar_bench.files import atomic_dir, load_json_limited, write_json_atomic
 from pagar_bench.records import InvalidRunError, cell_name, load_run, record_cell_name, validate_run
 
 BACKENDS = ("local", "ray")
@@ -240,6 +240,18 @@ def _learner_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any,
     want = json.loads(json.dumps(dataclasses.asdict(config)))
     have = recorded.get("learner_config") or {}
     return {f"learner.{k}": (have[k], v) for k, v in want.items() if k in have and have[k] != v}
+
+
+def _stale_checkpoint(workdir: Path, wanted: Any) -> dict[str, tuple[Any, Any]]:
+    """The learner settings on which a killed run's checkpoint in ``workdir`` differs from
+    what ``wanted`` would train with now (see :func:`_learner_diff`); empty when it has no
+    readable checkpoint (resuming one that cannot be read already starts over)."""
+    try:
+        saved = load_json_limited(workdir / "checkpoint" / "learner" / "learner.json")
+    except (OSError, PagarBenchError, ValueError):
+        return {}
+    config = saved.get("config") if isinstance(saved, dict) else None
+    return _learner_diff({"learner_config": config}, wanted) if isinstance(config, dict) else {}
 
 
 def _quarantine(root: Path, path: Path) -> Path:
@@ -628,6 +640,12 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
                     args: tuple = (dataclasses.asdict(cell.run), config.artifacts)
                     if shared_disk and job is run_cell:
                         workdir = root / "partial" / cell.name
+                        stale = _stale_checkpoint(workdir, cell.run) if (workdir / "checkpoint").is_dir() else {}
+                        if stale:
+                            # its record would be refused by the next plan(): start over
+                            what = ", ".join(f"{k}={have!r} (this sweep: {want!r})" for k, (have, want) in stale.items())
+                            say(f"discard the checkpoint of {cell.name}, made with other settings ({what}); start over")
+                            shutil.rmtree(workdir, ignore_errors=True)
                         if (workdir / "checkpoint").is_dir():
                             say(f"resume {cell.name} from its last checkpoint")
                         args += (str(workdir.resolve()),)

@@ -1,7 +1,7 @@
 """The wheel ships every module and data file of the package (pyproject's setuptools tables).
 
-Building a wheel here would need setuptools >= 77 in the test venv; instead the tables are
-checked against the tree: every folder holding a module or a data file is a listed package
+Building a wheel here would cost a build per test run; instead the tables are checked
+against the tree: every folder holding a module or a data file is a listed package
 (setuptools warns and drops the folder otherwise), and every data file matches one of its
 package's package-data globs (the expert weights, the run schema, the reference returns).
 """
@@ -9,8 +9,11 @@ package's package-data globs (the expert weights, the run schema, the reference 
 from __future__ import annotations
 
 import fnmatch
-import tomllib
 from pathlib import Path
+
+import pytest
+
+tomllib = pytest.importorskip("tomllib")  # Python 3.11+
 
 ROOT = Path(__file__).resolve().parent.parent
 SKIP = {"__pycache__"}

@@ -139,6 +139,38 @@ def test_a_run_made_before_a_learner_default_changed_is_another_experiment(tmp_p
     assert _snapshot(runs) == before
 
 
+def test_a_checkpoint_made_before_a_learner_default_changed_is_discarded_not_resumed(tmp_path):
+    """A killed run's checkpoint holds its learner config; if a default changed since, going
+    on from it would land a record the next plan() refuses: the sweep starts that run over."""
+    import dataclasses
+
+    from pagar_bench.algorithms import learner_class
+    from pagar_bench.sweep import _stale_checkpoint
+    from pagar_bench.tasks import spec
+
+    name = cell_name(TASK, "gail", 2, 0)
+    workdir = tmp_path / "partial" / name
+    (workdir / "checkpoint" / "learner").mkdir(parents=True)
+    config = json.loads(json.dumps(dataclasses.asdict(learner_class("gail").default_config(spec(TASK)))))
+    config["normalize_reward"] = not config["normalize_reward"]
+    (workdir / "checkpoint" / "learner" / "learner.json").write_text(json.dumps({"config": config}))
+    (workdir / "checkpoint" / "state.json").write_text("{}")
+    from pagar_bench.training import RunConfig
+
+    wanted = RunConfig(algo="gail", task=TASK, demos=2, seed=0, frames=256)
+    assert _stale_checkpoint(workdir, wanted) == {"learner.normalize_reward": (config["normalize_reward"],
+                                                                               not config["normalize_reward"])}
+    assert _stale_checkpoint(tmp_path / "nowhere", wanted) == {}
+    lines = []
+    sweep(_config(tmp_path, algos=["gail"], seeds=[0], workers=1), progress=False, log=lines.append)
+    assert any(line.startswith(f"discard the checkpoint of {name}, made with other settings "
+                               "(learner.normalize_reward=") for line in lines), lines
+    assert not any(line.startswith("resume ") for line in lines)
+    record = load_run(tmp_path / "runs" / f"{name}.json")
+    assert record["learner_config"]["normalize_reward"] == (not config["normalize_reward"])
+    assert record["resumes"] == []
+
+
 def test_a_killed_worker_takes_only_its_run_which_is_retried(tmp_path, monkeypatch):
     monkeypatch.setenv("SYNTHETIC_KILL_ONCE", str(tmp_path / "markers"))
     (tmp_path / "markers").mkdir()

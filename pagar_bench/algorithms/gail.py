@@ -15,18 +15,18 @@ Decisions beyond ALGORITHMS.md:
   its discounted return (``normalize_reward``, SB3's ``VecNormalize(norm_reward=True)``; the
   learned and exported reward stays r, and f-IRL already did this). Without it, with 1
   demonstration the discriminator saturates and most policy rewards sit at the clamp
-  (-10), returns run to about -400, and the critic's tanh head collapses to a constant
-  (V ~-314 with no spread, in the final PAGAR-GAIL learners of the leaderboard's DoorKey-6x6
-  runs), so PPO learns from a flat time penalty. DoorKey-6x6, 1 demo, 600k frames, final
+  (-10), returns run to about -400, and the critic's tanh hidden layers saturate, so V is a
+  constant (~-314 with no spread, in the final PAGAR-GAIL learners of the leaderboard's
+  DoorKey-6x6 runs made before this; their records: ``git show 4aef298:leaderboards/runs/minigrid/``), so PPO learns from a flat time penalty. DoorKey-6x6, 1 demo, 600k frames, final
   held-out success over 100 episodes, without -> with it (records in
   ``benchmarks/results/normalize_reward/``; seed 0's runs without it are the leaderboard's
-  first ones, seeds 100-101 are outside the leaderboard's seeds): GAIL seed 0 0.52 -> 1.00
+  first ones, copied there as ``*_default.json``; seeds 100-101 are outside the leaderboard's seeds): GAIL seed 0 0.52 -> 1.00
   (1.00 from 301k frames on), seed 100 1.00 (from 501k) -> 1.00 (from 200k), seed 101 ->
   1.00; PAGAR-GAIL seed 0 0.11 -> 1.00, seed 100 0.03 -> 0.19, seed 101 -> 0.85; with it, seed
-  100: VAIL 1.00 from 200k frames (its leaderboard seeds 0-4 without it: 1.00 from 400k-500k),
+  100: VAIL 1.00 from 200k frames (its leaderboard seeds 0-4 without it: 1.00 from 251k-501k),
   PAGAR-VAIL 1.00 from 251k protagonist frames (without it, seeds 0-4: 0.09-1.00). VAIL and
   PAGAR-VAIL get it too, so each PAGAR and its base method train PPO alike. With 10 demos
-  it costs nothing seen: PAGAR-GAIL seed 100 1.00 from 51k protagonist frames. The scale is positive,
+  it costs nothing seen: PAGAR-GAIL seed 100 0.97 at 51k protagonist frames, 1.00 from 100k. The scale is positive,
   so the optimal policy is unchanged.
 """
 

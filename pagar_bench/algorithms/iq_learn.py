@@ -52,12 +52,12 @@ Decisions beyond ALGORITHMS.md, checked against the authors' code (github.com/Di
   per-iteration checks (all weights finite) are paid once per 256 frames, not once per
   frame; the Adams are fused (:func:`core.adam`).
 - On DoorKey-6x6 IQ-Learn stays well below the PPO-based learners (leaderboard: 0.19-0.21
-  final success at 600k frames, against GAIL's 1.00 with 10 demos); its held-out success
-  peaks at 25k-50k frames and drifts down. Checked before keeping the defaults
+  final success at 600k frames, against GAIL's 1.00 with 10 demos); on the leaderboard's
+  seeds its held-out success peaks at 25k-50k frames and drifts down. Checked before keeping the defaults
   (``python benchmarks/iq_learn_check.py --task PAGAR/DoorKey-6x6-v0 --frames 25000 50000 100000
   200000 300000 --episodes 30 [--set ...]``; records in ``benchmarks/results/iq_learn_doorkey6/``,
   30 held-out episodes a point, so +- ~0.09): 4x the updates per frame (``n_envs=4``), the
-  authors' no-target setting, lr 3e-5 and temperatures 0.03-0.3 all stay at 0.3-0.8 and
+  authors' no-target setting, lr 3e-5 and temperatures 0.03-0.3 end at 0.2-0.8 and
   none lifts it consistently. Seed 0 (10 demos) at 300k: default 0.40, ``n_envs=4`` 0.30,
   ``use_target=False`` 0.20, lr 3e-5 0.30, alpha 0.1 0.63; seed 100 (not a leaderboard
   seed) at 300k, alpha 0.01/0.03/0.1/0.3: 0.67/0.80/0.50/0.63 with 10 demos and

@@ -96,7 +96,7 @@ PAGAR record of the leaderboard mid-sweep; each is a candidate for a later, re-r
 - the regret sees rewards after the clamp to [-reward_clip, reward_clip], where it has no
   gradient. On DoorKey-6x6 with 1 demo the discriminator saturates: in the final learners
   of the leaderboard's first 5 seeds (made before ``normalize_reward`` was on for
-  MiniGrid), 83-91% of B_P's and B_A's rewards sit at -10, c sits at its ceiling 0.1
+  MiniGrid; ``git show 4aef298:leaderboards/runs/minigrid/``), 83-91% of B_P's and B_A's rewards sit at -10, c sits at its ceiling 0.1
   (J_IRL ~0.12), and the protagonist's critic had collapsed to a constant (V ~-314 with
   no spread). The antagonist, trained as GAIL is, failed as much (0.00-0.22 success), and
   GAIL itself was at 0.10 on average at 300k frames, the protagonist's budget. The
