@@ -532,8 +532,9 @@ def _board_html(board: dict[str, Any]) -> str:
     if board["unranked"]:
         parts.append("<p>Not ranked: " + "; ".join(f'<span class="algo">{_e(u["algo"])}</span> ({_e(u["reason"])})'
                                                    for u in board["unranked"]) + ".</p>")
-    if stats.partial_tasks_text(board):
-        parts.append(f"<p>{_e(stats.partial_tasks_text(board))}</p>")
+    waiting = stats.partial_tasks_text(board)
+    if waiting:
+        parts.append(f"<p>{_e(waiting)}</p>")
     per_values = [[r["task"], r["algo"], r["runs"], r["budget"], r["success"][0], r["acceptable"],
                    "" if r["normalised_return"] is None else r["normalised_return"]] for r in board["per_task"]]
     parts += ["<h3>Per task</h3>",

@@ -598,8 +598,9 @@ def ranking_summary(board: dict[str, Any], head: str) -> list[str]:
     """Markdown lines of a board in brief (the leaderboards' index, the README): ``head``, the
     ranking table and, mid-sweep, the tasks waiting beside it."""
     parts = [head, "", markdown_table(LEADERBOARD_COLUMNS, leaderboard_rows(board)), ""]
-    if partial_tasks_text(board):
-        parts += [md_escape(partial_tasks_text(board)), ""]
+    waiting = partial_tasks_text(board)
+    if waiting:
+        parts += [md_escape(waiting), ""]
     return parts
 
 
@@ -615,8 +616,9 @@ def board_markdown(board: dict[str, Any], heading: str = "###") -> str:
     if board["unranked"]:
         parts += ["", "Not ranked: " + "; ".join(f"{md_escape(u['algo'])} ({md_escape(u['reason'])})"
                                                  for u in board["unranked"]) + "."]
-    if partial_tasks_text(board):
-        parts += ["", md_escape(partial_tasks_text(board))]
+    waiting = partial_tasks_text(board)
+    if waiting:
+        parts += ["", md_escape(waiting)]
     parts += ["", "Per task:", "", markdown_table(PER_TASK_COLUMNS, per_task_rows(board))]
     if len(board["entries"]) > 1:
         header, rows = improvement_rows(board)

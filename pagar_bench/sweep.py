@@ -242,6 +242,11 @@ def _learner_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any,
     return {f"learner.{k}": (have[k], v) for k, v in want.items() if k in have and have[k] != v}
 
 
+def _describe_diff(diff: dict[str, tuple[Any, Any]]) -> str:
+    """``key=recorded (this sweep: wanted), ...`` for a settings diff."""
+    return ", ".join(f"{k}={have!r} (this sweep: {want!r})" for k, (have, want) in diff.items())
+
+
 def _stale_checkpoint(workdir: Path, wanted: Any) -> dict[str, tuple[Any, Any]]:
     """The learner settings on which a killed run's checkpoint in ``workdir`` differs from
     what ``wanted`` would train with now (see :func:`_learner_diff`); empty when it has no
@@ -299,7 +304,7 @@ def plan(root: str | os.PathLike, cells: Sequence[Cell], log: Callable[[str], No
             done.append(cell)
     if conflicts:
         path, diff = conflicts[0]
-        what = ", ".join(f"{k}={have!r} (this sweep: {want!r})" for k, (have, want) in diff.items())
+        what = _describe_diff(diff)
         raise PagarBenchError(
             f"{len(conflicts)} finished run(s) in {root / 'runs'} were made with other settings, e.g. {path.name}: "
             f"{what}; they are kept: sweep into another --results folder, or with the settings they were made with")
@@ -640,11 +645,11 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
                     args: tuple = (dataclasses.asdict(cell.run), config.artifacts)
                     if shared_disk and job is run_cell:
                         workdir = root / "partial" / cell.name
-                        stale = _stale_checkpoint(workdir, cell.run) if (workdir / "checkpoint").is_dir() else {}
+                        stale = _stale_checkpoint(workdir, cell.run)
                         if stale:
                             # its record would be refused by the next plan(): start over
-                            what = ", ".join(f"{k}={have!r} (this sweep: {want!r})" for k, (have, want) in stale.items())
-                            say(f"discard the checkpoint of {cell.name}, made with other settings ({what}); start over")
+                            say(f"discard the checkpoint of {cell.name}, made with other settings "
+                                f"({_describe_diff(stale)}); start over")
                             shutil.rmtree(workdir, ignore_errors=True)
                         if (workdir / "checkpoint").is_dir():
                             say(f"resume {cell.name} from its last checkpoint")
