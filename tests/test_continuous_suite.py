@@ -538,11 +538,14 @@ def test_a_run_of_another_algorithm_is_not_resumed_exported_or_served(tmp_path):
                                 eval_episodes=1, final_eval_episodes=1, algo_kwargs=TINY), out)
     path = export(out, install=True, weights_dir=tmp_path / "weights")
     assert locomotion.AntExpert(gym.make("PAGAR/Ant-v0"), weights_dir=tmp_path / "weights")
-    # an Ant run from before Ant's expert was SAC's: its state.json has no "algo", which means TQC
+    # a checkpoint from before "algo" was recorded: the algorithm is read from its model.zip
     state_path = out / "checkpoint" / "state.json"
     state = json.loads(state_path.read_text())
     del state["algo"]
     state_path.write_text(json.dumps(state))
+    assert json.loads(export(out).with_suffix(".json").read_text())["algo"] == "SAC"
+    # an Ant run from before Ant's expert was SAC's
+    state_path.write_text(json.dumps({**state, "algo": "TQC"}))
     for call in (lambda: train(LocomotionTrainConfig(task="PAGAR/Ant-v0", steps=120, algo_kwargs=TINY), out),
                  lambda: export(out), lambda: snapshots(out, episodes=1)):
         with pytest.raises(PagarBenchError, match="holds a TQC run of PAGAR/Ant-v0; its expert is trained with SAC"):

@@ -252,12 +252,28 @@ def _checkpoint_dir(out: Path) -> Path | None:
     return best
 
 
-def _saved_config(out: Path, state: dict) -> LocomotionTrainConfig:
-    """The config of the run whose checkpoint ``state`` is, refused when this version trains
-    its task with another algorithm than the one that made the checkpoint (a checkpoint from
-    before ``algo`` was recorded is TQC's: the only algorithm then)."""
+def _checkpoint_algo(ckpt: Path, state: dict) -> str:
+    """The algorithm that made the checkpoint in ``ckpt``: its ``state.json`` says so; one from
+    before ``algo`` was recorded is read from the policy class SB3 wrote into ``model.zip``
+    (TQC's when even that cannot be read: the only algorithm then)."""
+    if "algo" in state:
+        return state["algo"]
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(ckpt / "model.zip") as archive:
+            module = json.loads(archive.read("data"))["policy_class"]["__module__"]
+    except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile):
+        return "TQC"
+    by_module = {"stable_baselines3.sac.": "SAC", "sb3_contrib.tqc.": "TQC", "sb3_contrib.ars.": "ARS"}
+    return next((algo for prefix, algo in by_module.items() if module.startswith(prefix)), "TQC")
+
+
+def _saved_config(out: Path, ckpt: Path, state: dict) -> LocomotionTrainConfig:
+    """The config of the run whose checkpoint (in ``ckpt``) ``state`` is, refused when this
+    version trains its task with another algorithm than the one that made the checkpoint."""
     config = LocomotionTrainConfig(**state["config"])
-    saved, now = state.get("algo", "TQC"), config.algo()
+    saved, now = _checkpoint_algo(ckpt, state), config.algo()
     if saved != now:
         raise PagarBenchError(
             f"{out} holds a {saved} run of {config.task}; its expert is trained with {now} now: "
@@ -386,7 +402,7 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     wall_before = 0.0
     resumes = 0
     if state is not None:
-        saved = _saved_config(out, state)
+        saved = _saved_config(out, ckpt, state)
         if (saved.task, saved.seed, saved.algo_kwargs) != (config.task, config.seed, config.algo_kwargs):
             raise PagarBenchError(
                 f"{out} holds a run of {saved.task} seed {saved.seed} (algo overrides {saved.algo_kwargs}); "
@@ -468,7 +484,7 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
     if ckpt is None:
         raise PagarBenchError(f"{out}: no checkpoint to export; train first (train --out {out})")
     state = load_json_limited(ckpt / "state.json")
-    config = _saved_config(out, state)
+    config = _saved_config(out, ckpt, state)
     name = config.task_name().lower()
     if step is None:
         model = algo_class(config.algo()).load(ckpt / "model.zip", device="cpu")
@@ -515,7 +531,7 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
     ckpt = _checkpoint_dir(out)
     if ckpt is None:
         raise PagarBenchError(f"{out}: no training run here (train --out {out} first)")
-    config = _saved_config(out, load_json_limited(ckpt / "state.json"))
+    config = _saved_config(out, ckpt, load_json_limited(ckpt / "state.json"))
     steps = _snapshot_steps(out, config)
     if not steps:
         raise PagarBenchError(f"{out}/{ACTORS} holds no actor snapshots (checkpoints write them)")
