@@ -46,7 +46,7 @@ def measure(actor_path: Path, episodes: int, clearance: float) -> dict:
         _, length, info = play_episode(env, expert, seed)
         successes.append(bool(float(info.get("success", 0.0)) > 0.5))
         lengths.append(length)
-        flipped.append(bool(expert._body().data.qpos[2] < FLIPPED_BELOW))
+        flipped.append(bool(expert.torso_height() < FLIPPED_BELOW))
     env.close()
     step = re.search(r"-(\d+)\.safetensors$", actor_path.name)
     return {"actor": str(actor_path.relative_to(ROOT) if actor_path.is_relative_to(ROOT) else actor_path),

@@ -187,6 +187,7 @@ def test_antmaze_expert_steers_the_shipped_ant_actor_toward_the_planners_target(
         np.testing.assert_allclose(own, obs[4:], atol=1e-6)  # the flat observation's ant part
         delta = expert.target() - expert.position()
         assert expert.heading() == pytest.approx(np.arctan2(delta[1], delta[0]))
+        assert expert.torso_height() == ant.data.qpos[2] > 0.3  # upright, a few steps in
         action = expert(obs)
         np.testing.assert_allclose(action, actor(ant_observation_turned(own, expert.heading())), atol=1e-6)
         assert env.action_space.contains(action)

@@ -329,6 +329,10 @@ class AntMazeWaypoints(MazeWaypoints):
 
         return AntExpert.weights_fingerprint()
 
+    def torso_height(self) -> float:
+        """The height (z) of the ant's torso now: how a benchmark tells an ant on its back."""
+        return float(self._body().data.qpos[2])
+
     def heading(self) -> float:
         """The direction (radians from +x) the ant is sent now."""
         delta = self.target() - self.position()
