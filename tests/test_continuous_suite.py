@@ -257,6 +257,18 @@ def test_train_resumes_from_its_checkpoint_and_exports_the_same_actions(tmp_path
     assert rows[-1]["mean_return"] == pytest.approx(second["final_return"], rel=1e-4)
     assert all(r["success_rate"] in (0.0, 1.0) and r["min_return"] == r["mean_return"] for r in rows)
     assert json.loads((out / "snapshots.json").read_text())["rows"] == rows
+    # called again as the run goes on: the actors already played are not played again
+    import pagar_bench.acceptance
+
+    real_play = pagar_bench.acceptance.play_episode
+
+    def no_play(*args, **kwargs):
+        raise AssertionError("a snapshot already in snapshots.json was played again")
+
+    monkeypatch.setattr(pagar_bench.acceptance, "play_episode", no_play)
+    assert snapshots(out, episodes=1) == rows
+    monkeypatch.setattr(pagar_bench.acceptance, "play_episode", real_play)
+    assert [r["episodes"] for r in snapshots(out, episodes=2)] == [2, 2, 2]  # another count is played
 
 
 def test_weight_loader_refuses_anything_but_safetensors(tmp_path):

@@ -519,7 +519,9 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
 def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
     """Each actor snapshot of ``out`` played on ``episodes`` training-range seeds (the ones the
     checkpoint evaluations use, and more): its step, mean/std/min return and the share of
-    episodes that meet the task's success predicate. Also written to ``out/snapshots.json``."""
+    episodes that meet the task's success predicate. Also written to ``out/snapshots.json``;
+    a row already there for the same actor (its card's sha256) and episode count is reused,
+    so that calling this again while the run goes on plays only the new snapshots."""
     from pagar_bench.acceptance import play_episode
     from pagar_bench.experts.locomotion import MLPActor
     from pagar_bench.files import load_json_limited, write_json_atomic
@@ -538,13 +540,21 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
     task = spec(config.task)
     threshold = getattr(task.success, "threshold", None)
     env = task.make()
+    cached = {}
+    try:
+        cached = {(r["sha256"], r["episodes"]): r for r in load_json_limited(out / "snapshots.json")["rows"]}
+    except (PagarBenchError, KeyError, TypeError):
+        pass  # none yet, or one from before rows kept their actor's hash: played again
     rows = []
     for step in steps:
-        actor, _ = MLPActor.load(_snapshot_path(out, config, step))
-        returns = np.array([play_episode(env, actor, s)[0] for s in _eval_seeds(config, episodes)])
-        row = {"step": step, "episodes": episodes, "mean_return": float(returns.mean()),
-               "std_return": float(returns.std()), "min_return": float(returns.min()),
-               "success_rate": None if threshold is None else float(np.mean(returns >= threshold))}
+        actor, card = MLPActor.load(_snapshot_path(out, config, step))
+        row = cached.get((card["sha256"], episodes))
+        if row is None or row.get("step") != step:
+            returns = np.array([play_episode(env, actor, s)[0] for s in _eval_seeds(config, episodes)])
+            row = {"step": step, "episodes": episodes, "sha256": card["sha256"],
+                   "mean_return": float(returns.mean()), "std_return": float(returns.std()),
+                   "min_return": float(returns.min()),
+                   "success_rate": None if threshold is None else float(np.mean(returns >= threshold))}
         rows.append(row)
         success = "" if threshold is None else f", success {row['success_rate']:.2f} (return >= {threshold:g})"
         _log(f"step {row['step']:>9,}: return {row['mean_return']:.1f} +- {row['std_return']:.1f} "
