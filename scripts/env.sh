@@ -14,11 +14,15 @@ STAMP="$VENV/.pagar-bench-installed"
 WANT="$(sha256sum "$ROOT/pyproject.toml" | cut -d' ' -f1)"
 if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
     echo "[pagar-bench] installing dependencies into $VENV (a few minutes the first time)" >&2
-    "$VENV/bin/python" -m pip install --quiet --upgrade pip 2>&1 | grep -v "^WARNING: Location" >&2 || true
-    "$VENV/bin/python" -m pip install --quiet "torch==2.13.0" 2>&1 | grep -v "^WARNING: Location" >&2 || true
-    "$VENV/bin/python" -c "import torch" || { echo "[pagar-bench] torch 2.13.0 failed to install" >&2; exit 1; }
-    "$VENV/bin/python" -m pip install --quiet -e "$ROOT[test]" 2>&1 | grep -v "^WARNING: Location" >&2 || true
-    "$VENV/bin/python" -c "import pagar_bench" || { echo "[pagar-bench] install failed" >&2; exit 1; }
+    # pip's own exit status is what counts (pipefail); the grep only drops a noisy warning
+    pip_install() { "$VENV/bin/python" -m pip install --quiet "$@" 2>&1 | { grep -v "^WARNING: Location" >&2 || true; }; }
+    pip_install --upgrade pip || echo "[pagar-bench] could not upgrade pip; going on with $("$VENV/bin/python" -m pip --version)" >&2
+    pip_install "torch==2.13.0" && "$VENV/bin/python" -c "import torch" \
+        || { echo "[pagar-bench] torch 2.13.0 failed to install" >&2; exit 1; }
+    pip_install -e "$ROOT[test]" || { echo "[pagar-bench] pip install -e '.[test]' failed" >&2; exit 1; }
+    # the package and every test dependency import, or the stamp is not written and the next run retries
+    "$VENV/bin/python" -c "import pagar_bench, pytest, xdist, hypothesis, ray, selenium" \
+        || { echo "[pagar-bench] install incomplete: an import failed" >&2; exit 1; }
     echo "$WANT" > "$STAMP"
 fi
 export PATH="$VENV/bin:$PATH"
@@ -26,8 +30,9 @@ export PATH="$VENV/bin:$PATH"
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"
 
 # The leaderboard page test (tests/test_leaderboard_page.py) drives Debian's chromium through
-# selenium, and skips, saying why, where the browser is missing. CI (CI=true, root) installs
-# it with apt; elsewhere PAGAR_BENCH_BROWSER=1 scripts/test.sh does the same.
+# selenium, and skips, saying why, where the browser is missing (under CI=true it fails
+# instead). CI (CI=true, root) installs it with apt; elsewhere PAGAR_BENCH_BROWSER=1
+# scripts/test.sh does the same.
 ensure_browser() {
     if command -v chromedriver >/dev/null 2>&1 && { command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1; }; then
         return 0
@@ -36,10 +41,10 @@ ensure_browser() {
         return 0
     fi
     if [ "$(id -u)" != "0" ] || ! command -v apt-get >/dev/null 2>&1; then
-        echo "[pagar-bench] no chromium and no root apt-get to install it: the page test will skip" >&2
+        echo "[pagar-bench] no chromium and no root apt-get to install it: the page test will skip (fail under CI=true)" >&2
         return 0
     fi
     echo "[pagar-bench] installing chromium and chromium-driver (apt) for the leaderboard page test" >&2
     { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver; } >/dev/null 2>&1 \
-        || echo "[pagar-bench] could not install chromium: the page test will skip" >&2
+        || echo "[pagar-bench] could not install chromium: the page test will skip (fail under CI=true)" >&2
 }

@@ -35,11 +35,15 @@ def test_training_or_demo_seeds_are_refused_for_evaluation():
 
 def test_sb3_models_are_evaluated_through_predict():
     class Always:
+        calls = 0
+
         def predict(self, obs, deterministic=True):
+            Always.calls += 1
             return 2, None  # forward into the wall
 
     r = evaluate(Always(), TASK, episodes=2)
     assert r.success_rate == 0.0 and r.episodes == 2
+    assert Always.calls == r.mean_length * 2 > 0  # every step of both episodes went through predict
 
 
 def test_a_raw_env_gets_the_tasks_success_predicate():
@@ -55,7 +59,7 @@ def test_a_raw_env_gets_the_tasks_success_predicate():
 
 def test_result_prints_verdict_and_serialises():
     r = evaluate("random", TASK, episodes=3)
-    assert "not acceptable" in str(r) or "acceptable" in str(r)
+    assert ("not acceptable" in str(r)) == (not r.acceptable) and "acceptable" in str(r)
     d = r.to_dict()
     assert d["episodes"] == 3 and d["threshold"] == 0.9 and len(d["seeds"]) == 3
 

@@ -96,8 +96,7 @@ def test_locomotion_random_returns_match_the_reference_file():
     table = _table()
     for name in LOCOMOTION:
         entry = table.get(f"PAGAR/{name}-v0")
-        if entry is None:
-            pytest.skip("reference_returns.json has no locomotion rows yet")
+        assert entry is not None, f"tasks/reference_returns.json (package data) has no PAGAR/{name}-v0 row"
         assert entry["random"] == pytest.approx(LOCOMOTION_REFERENCES[name][0], abs=0.01)
 
 

@@ -60,6 +60,7 @@ def test_load_same_arguments_give_the_same_demos_and_use_the_cache(monkeypatch):
     a = demos.load(TASK, episodes=3, seed=4)
     monkeypatch.setattr(demos, "record", lambda *a, **k: pytest.fail("cache not used"))
     b = demos.load(TASK, episodes=3, seed=4)
+    assert len(a) == len(b) == 3
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x.actions, y.actions)
         assert x.seed == y.seed
@@ -71,6 +72,7 @@ def test_noisy_demos_differ_from_optimal_but_are_reproducible():
     noisy2 = demos.load(TASK, episodes=4, quality="noisy", seed=0, cache=False)
     assert noisy.header["quality"] == "noisy" and noisy.header["epsilon"] == 0.2
     assert any(len(a) != len(b) or (a.actions != b.actions).any() for a, b in zip(opt, noisy))
+    assert len(opt) == len(noisy) == len(noisy2) == 4
     for a, b in zip(noisy, noisy2):
         np.testing.assert_array_equal(a.actions, b.actions)
 

@@ -49,7 +49,8 @@ def test_task_vec_env_steps_like_dummy_vec_env(task_id):
             assert i1[k]["TimeLimit.truncated"] == i2[k]["TimeLimit.truncated"]
             assert i1[k]["is_success"] == i2[k]["is_success"]
             assert fast.last_truncated[k] == i2[k]["TimeLimit.truncated"]
-            assert fast.last_terminated[k] != fast.last_truncated[k] or fast.last_terminated[k]
+            # exactly one: a true end, or a time-limit cut of an episode that did not end (SB3's reading)
+            assert fast.last_terminated[k] == (not fast.last_truncated[k])
         assert not (fast.last_terminated | fast.last_truncated)[~d1].any()
     assert ends > 0
 

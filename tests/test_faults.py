@@ -48,6 +48,7 @@ from pagar_bench.algorithms.core import Learner, Rollout
 from pagar_bench.cli import main
 from pagar_bench.errors import DivergedError, PagarBenchError
 from pagar_bench.files import WriteError, clean_interrupted_writes, write_json_atomic
+from digests import learner_digest
 
 TASK = "PAGAR/DoorKey-5x5-v0"
 TINY = dict(n_envs=2, n_steps=32, minibatch_size=32, epochs=1, reward_steps=1)
@@ -206,6 +207,9 @@ def test_resuming_from_the_frame_zero_checkpoint_is_bit_identical(algo, tmp_path
     resumed = training.resume(tmp_path / "killed", tensorboard=False)
     assert _without_wall_time(resumed["curve"]) == _without_wall_time(reference["curve"])
     assert resumed["final"] == reference["final"]
+    # the tiny runs' curves are alike whatever the weights: the weights and losses are the proof
+    assert resumed["_learner"].metrics == reference["_learner"].metrics
+    assert learner_digest(resumed["_learner"]) == learner_digest(reference["_learner"])
 
 
 def test_resume_refuses_another_runs_checkpoint_and_changed_demonstrations(tmp_path, monkeypatch):
@@ -290,19 +294,34 @@ def test_a_saturated_reward_network_never_puts_nan_into_rewards_advantages_or_po
     with torch.no_grad():
         for p in learner.reward.parameters():
             p.mul_(1e30)  # finite weights, infinite logits: a discriminator saturated far past float range
-    seen = {"rewards": [], "advantages": []}
-    original = Learner.finite_advantages
+    seen = {"rewards": [], "advantages": [], "actions": []}
+    if algo == "iq-learn":  # no rollouts: its NaN Q must still sample actions the env takes
+        original_act = type(learner)._act
 
-    def watch(self, rollout):
-        original(self, rollout)
-        seen["rewards"].append(rollout.rewards.clone())
-        seen["advantages"].append(rollout.advantages.clone())
+        def watch_actions(self, obs):
+            actions = original_act(self, obs)
+            seen["actions"].append(actions[1])
+            return actions
 
-    monkeypatch.setattr(Learner, "finite_advantages", watch)
+        monkeypatch.setattr(type(learner), "_act", watch_actions)
+    else:
+        original = Learner.finite_advantages
+
+        def watch(self, rollout):
+            original(self, rollout)
+            seen["rewards"].append(rollout.rewards.clone())
+            seen["advantages"].append(rollout.advantages.clone())
+
+        monkeypatch.setattr(Learner, "finite_advantages", watch)
     learner.learn(192 if algo != "iq-learn" else 48)
-    for kind, tensors in seen.items():
-        assert all(bool(torch.isfinite(t).all()) for t in tensors), kind
-    assert algo == "iq-learn" or seen["rewards"], "PPO learners check their advantages"
+    for kind in ("rewards", "advantages"):
+        assert all(bool(torch.isfinite(t).all()) for t in seen[kind]), kind
+    if algo == "iq-learn":
+        # every step acted (n_envs 1), each on a non-finite Q, warned
+        assert len(seen["actions"]) == learner.env_frames == learner.warnings["q_nonfinite"] > 0
+        assert all(learner.venv.action_space.contains(int(a)) for step in seen["actions"] for a in step)
+    else:
+        assert seen["rewards"], "PPO learners check their advantages"
     clip = learner.reward.clip
     assert all(float(t.abs().max()) <= clip for t in seen["rewards"])
     policy_losses = {k: v for k, v in learner.metrics.items()

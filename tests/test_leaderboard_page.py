@@ -1,10 +1,12 @@
 """The published web page in a real headless browser (Debian's chromium, driven by Selenium).
 
 Skipped, saying why, where selenium or the browser is missing; ``.ci/run`` installs both
-(``apt-get install chromium chromium-driver``, selenium in the ``test`` extra).
+(``apt-get install chromium chromium-driver``, selenium in the ``test`` extra), so under
+``CI=true`` a missing browser fails instead.
 """
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -29,8 +31,11 @@ def browser():
 
     chromium, driver = _browser_paths()
     if not chromium or not driver:
-        pytest.skip("Debian's chromium and chromium-driver are not installed "
-                    "(apt-get install chromium chromium-driver; .ci/run installs them)")
+        why = ("Debian's chromium and chromium-driver are not installed "
+               "(apt-get install chromium chromium-driver; .ci/run installs them)")
+        if os.environ.get("CI") == "true":  # CI installs them: their absence there is a failure, not a skip
+            pytest.fail(why)
+        pytest.skip(why)
     options = webdriver.ChromeOptions()
     options.binary_location = chromium
     for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1400,1000"):

@@ -138,12 +138,15 @@ def test_planner_reopens_a_closed_door_and_picks_up_a_dropped_key():
         for action in (LEFT, DROP):
             env.step(action)
     assert base.carrying is None
+    door.is_locked = True  # locked again: the dropped key is needed to get through
     assert planner.plan()[1] == brute_force_shortest(env)
+    picked_up = False
     for _ in range(base.max_steps):
         _, _, terminated, truncated, info = env.step(planner(None))
+        picked_up |= base.carrying is not None and base.carrying.type == "key"
         if terminated or truncated:
             break
-    assert info["is_success"]
+    assert picked_up and info["is_success"]
 
 
 @pytest.mark.parametrize("task", TASKS)

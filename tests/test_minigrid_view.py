@@ -107,14 +107,16 @@ def test_fast_view_matches_stock_when_seeing_through_walls():
     stock = gym.make("MiniGrid-DoorKey-8x8-v0", see_through_walls=True)
     fast = EgocentricView(gym.make("MiniGrid-DoorKey-8x8-v0", see_through_walls=True).unwrapped)
     assert fast.unwrapped.see_through_walls
-    _lockstep(stock, fast, 1500, seed=11)
+    counts = _lockstep(stock, fast, 1500, seed=11)
+    assert counts["episodes"] >= 3 and counts["carry_changes"] >= 20 and counts["door_changes"] >= 20, counts
 
 
 def test_fast_view_matches_stock_with_a_larger_view():
     stock = gym.make("MiniGrid-FourRooms-v0", agent_view_size=9)
     fast = EgocentricView(gym.make("MiniGrid-FourRooms-v0", agent_view_size=9).unwrapped)
     assert fast.observation_space.shape == (9, 9, 3)
-    _lockstep(stock, fast, 800, seed=12)
+    counts = _lockstep(stock, fast, 800, seed=12)
+    assert counts["episodes"] >= 3 and counts["truncations"] >= 1, counts
 
 
 def test_env_overriding_step_gets_full_reencode_and_stays_exact():
@@ -122,7 +124,8 @@ def test_env_overriding_step_gets_full_reencode_and_stays_exact():
     stock = gym.make("MiniGrid-Dynamic-Obstacles-6x6-v0")
     fast = EgocentricView(gym.make("MiniGrid-Dynamic-Obstacles-6x6-v0").unwrapped)
     assert not fast.unwrapped.gen_obs.__self__.incremental
-    _lockstep(stock, fast, 600, seed=13)
+    counts = _lockstep(stock, fast, 600, seed=13)
+    assert counts["episodes"] >= 10, counts  # collisions with the moving balls end episodes
 
 
 def test_base_step_called_directly_is_still_exact():

@@ -103,6 +103,7 @@ def test_one_cell_at_two_budgets_is_two_runs_of_two_suites(tmp_path):
     warnings = []
     assert publish(out, out, reps=REPS, warn=warnings.append)["runs"] == 3
     assert (out / "runs" / "minigrid-small" / cell).is_file() and not (out / "runs" / "minigrid" / cell).exists()
+    assert len(warnings) == 1 and warnings[0].startswith("moved ") and "(records are filed by suite)" in warnings[0]
     (out / "runs" / "minigrid-small" / cell).rename(out / "runs" / "minigrid" / cell)
     small[0]["final"]["mean_return"] = 0.123  # another run of the same cell, filed right
     write_json_atomic(out / "runs" / "minigrid-small" / cell, small[0], indent=1)

@@ -29,6 +29,7 @@ import pytest
 
 from pagar_bench import training
 from pagar_bench.algorithms import learner_class
+from digests import learner_digest
 
 TASK = "PAGAR/DoorKey-5x5-v0"
 PPO_TINY = dict(n_envs=2, n_steps=32, minibatch_size=32, epochs=2)
@@ -72,8 +73,12 @@ def test_the_same_config_and_seed_give_the_same_record(algo):
     assert a["curve"] == b["curve"]
     assert a["final"] == b["final"]
     assert a == b, sorted(k for k in a if a[k] != b.get(k))
-    # the run really learned something that could differ: rewards moved, episodes were scored
+    # the run really learned something that could differ: rewards moved, episodes were scored.
+    # The tiny runs' curves are all zeros alike, so the last iteration's losses and the reward's
+    # weights are what shows the two runs trained the same weights
     assert first["iterations"] > 1 and len(first["curve"]) == 3 and first["final"]["episodes"] == 6
+    assert first["_learner"].metrics == again["_learner"].metrics
+    assert learner_digest(first["_learner"]) == learner_digest(again["_learner"])
 
 
 def test_another_seed_gives_another_record():
@@ -83,6 +88,7 @@ def test_another_seed_gives_another_record():
     # the comparison above is not vacuous: another seed trains other weights (the tiny runs'
     # curves are all zeros alike, so the losses of the last iteration are what tells them apart)
     assert first["_learner"].metrics != other["_learner"].metrics
+    assert learner_digest(first["_learner"]) != learner_digest(other["_learner"])
 
 
 def test_the_record_says_everything_needed_to_reproduce_it_and_its_command_does_in_a_fresh_process(tmp_path):

@@ -298,6 +298,9 @@ def test_ray_backend_runs_the_same_job_on_a_local_ray(tmp_path):
     by_pool = load_run(tmp_path / "local" / "runs" / "DoorKey-5x5-v0__gail__2demos__seed0.json")
     assert by_ray["final"] == by_pool["final"]  # the same run, whichever backend ran it
     assert [p["success_rate"] for p in by_ray["curve"]] == [p["success_rate"] for p in by_pool["curve"]]
+    # the tiny run's success is 0 whatever it learned: the saved rewards show it trained the same weights
+    reward = Path("artifacts", "DoorKey-5x5-v0__gail__2demos__seed0", "reward", "model.safetensors")
+    assert (tmp_path / "ray" / reward).read_bytes() == (tmp_path / "local" / reward).read_bytes()
     assert (tmp_path / "ray" / "artifacts" / "DoorKey-5x5-v0__pagar-gail__2demos__seed0" / "learner").is_dir()
 
 

@@ -31,7 +31,6 @@ import os
 import pickle
 import shutil
 import tempfile
-import time
 import zipfile
 from pathlib import Path
 
@@ -234,6 +233,14 @@ def test_a_real_sb3_model_zip_is_refused_as_demos_reward_and_learner(tmp_path):
 # ----------------------------------------------------------------------- limits and sizes
 
 
+def _nothing_built(monkeypatch):
+    """Fail the test if any torch module is constructed from here on: a refusal must come first."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("a torch module was built from input that should have been refused first")
+
+    monkeypatch.setattr(torch.nn.Module, "__init__", refuse)
+
+
 def _no_json_parse(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("json.loads was called on input that should have been refused unparsed")
@@ -255,11 +262,9 @@ def test_deeply_nested_and_oversized_json_are_refused_before_parsing(valid, tmp_
     path.write_text("[" * 200_000 + "]" * 200_000)  # json.loads would raise RecursionError
     with pytest.raises(CorruptFileError, match="nested 200,000 deep|nested 200000 deep"):
         load(tmp_path)
-    path.write_text('{"pad": "' + "x" * (17 << 20) + '"}')
-    start = time.perf_counter()
+    path.write_text('{"pad": "' + "x" * (17 << 20) + '"}')  # refused by its size, unparsed (json.loads refuses)
     with pytest.raises(CorruptFileError, match="more than the"):
         load(tmp_path)
-    assert time.perf_counter() - start < 1.0
 
 
 def test_json_limits_refuse_nan_infinity_and_overflowing_numbers(tmp_path):
@@ -275,16 +280,15 @@ def test_json_limits_refuse_nan_infinity_and_overflowing_numbers(tmp_path):
 @pytest.mark.parametrize("field,value", [("n_envs", 10**9), ("n_steps", 10**9), ("bottleneck", 10**8),
                                          ("lr", -1.0), ("gamma", 2.0), ("n_envs", "16"), ("normalize_reward", 1),
                                          ("transform", "rm -rf /")])
-def test_learner_json_config_values_are_checked_before_anything_is_built(valid, tmp_path, field, value):
+def test_learner_json_config_values_are_checked_before_anything_is_built(valid, tmp_path, monkeypatch, field, value):
     _copy(valid, "learner", tmp_path)
     meta_path = tmp_path / "learner" / "learner.json"
     meta = json.loads(meta_path.read_text())
     meta["config"][field] = value
     meta_path.write_text(json.dumps(meta))
-    start = time.perf_counter()
+    _nothing_built(monkeypatch)
     with pytest.raises(CorruptFileError, match=field):
         Learner.load(tmp_path / "learner")
-    assert time.perf_counter() - start < 1.0
 
 
 @pytest.mark.parametrize("edit", [
@@ -293,19 +297,18 @@ def test_learner_json_config_values_are_checked_before_anything_is_built(valid, 
     lambda c: c["observation_space"].update(shape=[100000, 100000]),
     lambda c: c["action_space"].update(n=10**12),
 ])
-def test_reward_config_sizes_are_refused_before_allocating(valid, tmp_path, edit):
+def test_reward_config_sizes_are_refused_before_allocating(valid, tmp_path, monkeypatch, edit):
     _copy(valid, "learner", tmp_path)
     config_path = tmp_path / "learner" / "reward" / "config.json"
     config = json.loads(config_path.read_text())
     edit(config)
     config_path.write_text(json.dumps(config))
-    start = time.perf_counter()
+    _nothing_built(monkeypatch)
     with pytest.raises(CorruptFileError):
         LearnedReward.load(tmp_path / "learner" / "reward")
-    assert time.perf_counter() - start < 1.0
 
 
-def test_demos_array_header_claiming_terabytes_is_refused_before_allocating(valid, tmp_path):
+def test_demos_array_header_claiming_terabytes_is_refused_before_allocating(valid, tmp_path, monkeypatch):
     with np.load(valid / "demos.npz") as f:
         arrays = {k: f[k] for k in f.files}
     np.savez(tmp_path / "demos.npz", **arrays)
@@ -321,10 +324,12 @@ def test_demos_array_header_claiming_terabytes_is_refused_before_allocating(vali
     with zipfile.ZipFile(tmp_path / "demos.npz", "w") as zf:
         for n, data in members.items():
             zf.writestr(n, data)
-    start = time.perf_counter()
+    def no_read(*args, **kwargs):
+        raise AssertionError("an array was read from a file whose header should have been refused")
+
+    monkeypatch.setattr(np.lib.format, "read_array", no_read)  # what np.load's npz reads arrays with
     with pytest.raises(CorruptFileError, match="claims shape"):
         Demonstrations.load(tmp_path / "demos.npz")
-    assert time.perf_counter() - start < 1.0
 
 
 def test_run_config_from_a_file_is_checked_field_by_field(valid, tmp_path, monkeypatch):
