@@ -255,6 +255,7 @@ def test_train_resumes_from_its_checkpoint_and_exports_the_same_actions(tmp_path
     # the last snapshot is the checkpoint's actor: its mean over the same seeds is the final eval's
     assert rows[-1]["mean_return"] == pytest.approx(second["final_return"], rel=1e-4)
     assert all(r["success_rate"] in (0.0, 1.0) and r["min_return"] == r["mean_return"] for r in rows)
+    assert all(r["ended_early"] == int(r["mean_length"] < 1000) for r in rows)  # Hopper's horizon: 1000
     assert json.loads((out / "snapshots.json").read_text())["rows"] == rows
     # called again as the run goes on: the actors already played are not played again
     import pagar_bench.acceptance

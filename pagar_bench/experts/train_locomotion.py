@@ -519,7 +519,8 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
 def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
     """Each actor snapshot of ``out`` played on ``episodes`` training-range seeds (the ones the
     checkpoint evaluations use, and more): its step, mean/std/min return and the share of
-    episodes that meet the task's success predicate. Also written to ``out/snapshots.json``;
+    episodes that meet the task's success predicate, the mean length and how many episodes ended
+    before the horizon (falls, on the tasks that end then). Also written to ``out/snapshots.json``;
     a row already there for the same actor (its card's sha256) and episode count is reused,
     so that calling this again while the run goes on plays only the new snapshots."""
     from pagar_bench.acceptance import play_episode
@@ -549,16 +550,21 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
     for step in steps:
         actor, card = MLPActor.load(_snapshot_path(out, config, step))
         row = cached.get((card["sha256"], episodes))
-        if row is None or row.get("step") != step:
-            returns = np.array([play_episode(env, actor, s)[0] for s in _eval_seeds(config, episodes)])
+        if row is None or row.get("step") != step or "ended_early" not in row:
+            played = [play_episode(env, actor, s) for s in _eval_seeds(config, episodes)]
+            returns = np.array([p[0] for p in played])
+            lengths = np.array([p[1] for p in played])
             row = {"step": step, "episodes": episodes, "sha256": card["sha256"],
                    "mean_return": float(returns.mean()), "std_return": float(returns.std()),
                    "min_return": float(returns.min()),
-                   "success_rate": None if threshold is None else float(np.mean(returns >= threshold))}
+                   "success_rate": None if threshold is None else float(np.mean(returns >= threshold)),
+                   "mean_length": float(lengths.mean()),
+                   # episodes that ended before the horizon: a fall (Hopper, Walker2d, Ant terminate then)
+                   "ended_early": int(np.sum(lengths < task.horizon))}
         rows.append(row)
         success = "" if threshold is None else f", success {row['success_rate']:.2f} (return >= {threshold:g})"
         _log(f"step {row['step']:>9,}: return {row['mean_return']:.1f} +- {row['std_return']:.1f} "
-             f"(min {row['min_return']:.1f}){success}")
+             f"(min {row['min_return']:.1f}){success}, {row['ended_early']} of {episodes} ended early")
     env.close()
     write_json_atomic(out / "snapshots.json", {"task": config.task, "seeds": "training range, train_seed(seed, 99000 + i)",
                                                "rows": rows})
