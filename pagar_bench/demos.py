@@ -15,9 +15,7 @@ import hashlib
 import json
 import math
 import os
-import struct
 import zipfile
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Sequence
@@ -27,7 +25,7 @@ import numpy as np
 
 from pagar_bench import spaces as space_desc
 from pagar_bench.errors import CorruptFileError, PagarBenchError, UntrustedFileError
-from pagar_bench.files import atomic_file, parse_json_limited
+from pagar_bench.files import ARCHIVE_ERRORS, atomic_file, parse_json_limited
 from pagar_bench.policy import add_noise, as_action_fn
 from pagar_bench.provenance import versions
 from pagar_bench.tasks import demo_seeds, spec
@@ -42,9 +40,6 @@ NOISY_EPSILON = {"discrete": 0.2, "continuous": 0.1}
 _MAX_HEADER_BYTES = 1 << 20
 _MAX_HEADER_DEPTH = 16
 _MAX_ARRAY_BYTES = 4 << 30  # all arrays, uncompressed: far above any demonstration set
-# what parsing a damaged zip or .npy can raise (zlib's, zipfile's and numpy's own errors)
-_PARSE_ERRORS = (OSError, EOFError, ValueError, KeyError, IndexError, TypeError, OverflowError, RuntimeError,
-                 NotImplementedError, SyntaxError, zipfile.BadZipFile, zlib.error, struct.error)
 _KEYS = ("header", "observations", "actions", "rewards", "lengths", "terminated", "truncated", "seeds", "success")
 
 
@@ -233,7 +228,7 @@ class Demonstrations(Sequence[Trajectory]):
                 _check_array_headers(zf, path)
         except PagarBenchError:
             raise
-        except _PARSE_ERRORS as e:
+        except ARCHIVE_ERRORS as e:
             raise CorruptFileError(f"{path} is truncated or corrupt ({type(e).__name__}: {str(e)[:200]}); "
                                    "re-create it with `pagar-bench demos`") from None
         try:
@@ -251,7 +246,7 @@ class Demonstrations(Sequence[Trajectory]):
             if "pickle" in str(e).lower() or "object" in str(e).lower():
                 raise UntrustedFileError(f"{path} holds object arrays (pickled data); refused, never unpickled") from None
             raise CorruptFileError(f"{path} is corrupt ({e}); re-create it with `pagar-bench demos`") from None
-        except _PARSE_ERRORS as e:
+        except ARCHIVE_ERRORS as e:
             raise CorruptFileError(f"{path} is truncated or corrupt ({type(e).__name__}: {str(e)[:200]}); "
                                    "re-create it with `pagar-bench demos`") from None
         demos = cls._from_arrays(arrays, path)

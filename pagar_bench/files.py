@@ -24,14 +24,21 @@ import math
 import os
 import re
 import shutil
+import struct
 import tempfile
 import uuid
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
 import numpy as np
 
 from pagar_bench.errors import CorruptFileError, PagarBenchError, UntrustedFileError
+
+#: what reading a damaged zip archive or .npy member can raise (zlib's, zipfile's and numpy's own errors)
+ARCHIVE_ERRORS = (OSError, EOFError, ValueError, KeyError, IndexError, TypeError, OverflowError, RuntimeError,
+                  NotImplementedError, SyntaxError, zipfile.BadZipFile, zlib.error, struct.error)
 
 #: Defaults of :func:`load_json_limited`: every pagar-bench JSON file is far below both.
 MAX_JSON_BYTES = 1 << 20

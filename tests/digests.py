@@ -8,14 +8,12 @@ from typing import Any
 
 
 def learner_digest(learner: Any) -> str:
-    """sha256 over the learner's reward and its policy's weights, each tensor named. Two runs
-    that trained the same weights have the same digest; one step apart and they differ."""
+    """sha256 over every network the learner saves (its ``_modules()``: policies, antagonist,
+    classifier, Q and target Q) and its reward, each tensor named, with shape and dtype. Two
+    runs that trained the same weights have the same digest; one step apart and they differ."""
     digest = hashlib.sha256()
-    modules = {"reward": learner.reward}
-    policy = getattr(getattr(learner, "policy", None), "policy", None)  # an SB3 model's torch module
-    if policy is not None:
-        modules["policy"] = policy
-    for prefix, module in modules.items():
+    for prefix, module in sorted({**learner._modules(), "reward": learner.reward}.items()):
         for name, tensor in sorted(module.state_dict().items()):
-            digest.update(f"{prefix}.{name}".encode() + tensor.detach().cpu().numpy().tobytes())
+            array = tensor.detach().cpu().numpy()
+            digest.update(f"{prefix}.{name}:{array.dtype}:{array.shape}".encode() + array.tobytes())
     return digest.hexdigest()

@@ -269,6 +269,21 @@ def test_train_resumes_from_its_checkpoint_and_exports_the_same_actions(tmp_path
     assert snapshots(out, episodes=1) == rows
     monkeypatch.setattr(pagar_bench.acceptance, "play_episode", real_play)
     assert [r["episodes"] for r in snapshots(out, episodes=2)] == [2, 2, 2]  # another count is played
+    # a row played under another success threshold is played again
+    saved = json.loads((out / "snapshots.json").read_text())
+    saved["rows"][0]["threshold"] += 1
+    (out / "snapshots.json").write_text(json.dumps(saved))
+    played = []
+    monkeypatch.setattr(pagar_bench.acceptance, "play_episode",
+                        lambda env, actor, seed: played.append(seed) or real_play(env, actor, seed))
+    assert snapshots(out, episodes=2)[0]["threshold"] == saved["rows"][1]["threshold"] and len(played) == 2
+    # the newest actor half-written by a checkpoint is skipped, an older one is not
+    newest = out / "actors" / "hopper-180.safetensors"
+    newest.write_bytes(newest.read_bytes()[:-8])
+    assert [r["step"] for r in snapshots(out, episodes=2)] == [60, 120]
+    (out / "actors" / "hopper-60.safetensors").write_bytes(b"broken")
+    with pytest.raises(PagarBenchError):
+        snapshots(out, episodes=2)
 
 
 def test_weight_loader_refuses_anything_but_safetensors(tmp_path):
@@ -556,6 +571,13 @@ def test_a_run_of_another_algorithm_is_not_resumed_exported_or_served(tmp_path):
     del state["algo"]
     state_path.write_text(json.dumps(state))
     assert json.loads(export(out).with_suffix(".json").read_text())["algo"] == "SAC"
+    # ... and when model.zip cannot tell, the run is refused, not guessed
+    model_zip = out / "checkpoint" / "model.zip"
+    model_bytes = model_zip.read_bytes()
+    model_zip.write_bytes(b"not a zip")
+    with pytest.raises(PagarBenchError, match="does not say which algorithm made this checkpoint"):
+        export(out)
+    model_zip.write_bytes(model_bytes)
     # an Ant run from before Ant's expert was SAC's
     state_path.write_text(json.dumps({**state, "algo": "TQC"}))
     for call in (lambda: train(LocomotionTrainConfig(task="PAGAR/Ant-v0", steps=120, algo_kwargs=TINY), out),

@@ -138,6 +138,7 @@ def test_planner_reopens_a_closed_door_and_picks_up_a_dropped_key():
         for action in (LEFT, DROP):
             env.step(action)
     assert base.carrying is None
+    assert planner.plan()[1] == brute_force_shortest(env)  # closed, unlocked: the key is not needed
     door.is_locked = True  # locked again: the dropped key is needed to get through
     assert planner.plan()[1] == brute_force_shortest(env)
     picked_up = False

@@ -254,19 +254,29 @@ def _checkpoint_dir(out: Path) -> Path | None:
 
 def _checkpoint_algo(ckpt: Path, state: dict) -> str:
     """The algorithm that made the checkpoint in ``ckpt``: its ``state.json`` says so; one from
-    before ``algo`` was recorded is read from the policy class SB3 wrote into ``model.zip``
-    (TQC's when even that cannot be read: the only algorithm then)."""
+    before ``algo`` was recorded is read from the policy class SB3 wrote into ``model.zip``.
+    Refused, naming the checkpoint, when neither tells."""
     if "algo" in state:
         return state["algo"]
     import zipfile
 
+    from pagar_bench.files import ARCHIVE_ERRORS
+
+    module = None
     try:
         with zipfile.ZipFile(ckpt / "model.zip") as archive:
             module = json.loads(archive.read("data"))["policy_class"]["__module__"]
-    except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile):
-        return "TQC"
+    except ARCHIVE_ERRORS:
+        pass
     by_module = {"stable_baselines3.sac.": "SAC", "sb3_contrib.tqc.": "TQC", "sb3_contrib.ars.": "ARS"}
-    return next((algo for prefix, algo in by_module.items() if module.startswith(prefix)), "TQC")
+    algo = next((a for prefix, a in by_module.items() if isinstance(module, str) and module.startswith(prefix)), None)
+    if algo is None:
+        raise PagarBenchError(
+            f"{ckpt}: state.json does not say which algorithm made this checkpoint, and model.zip's policy "
+            f"class ({module!r}) names none of {', '.join(sorted(set(by_module.values())))}: "
+            "train into another --out"
+        )
+    return algo
 
 
 def _saved_config(out: Path, ckpt: Path, state: dict) -> LocomotionTrainConfig:
@@ -521,8 +531,10 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
     checkpoint evaluations use, and more): its step, mean/std/min return and the share of
     episodes that meet the task's success predicate, the mean length and how many episodes ended
     before the horizon (falls, on the tasks that end then). Also written to ``out/snapshots.json``;
-    a row already there for the same actor (its card's sha256) and episode count is reused,
-    so that calling this again while the run goes on plays only the new snapshots."""
+    a row already there for the same actor (its card's sha256), episode count, seed, success
+    threshold and horizon is reused, so that calling this again while the run goes on plays
+    only the new snapshots. The newest snapshot is skipped while its actor does not load yet
+    (a checkpoint is writing it)."""
     from pagar_bench.acceptance import play_episode
     from pagar_bench.experts.locomotion import MLPActor
     from pagar_bench.files import load_json_limited, write_json_atomic
@@ -541,33 +553,52 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
     task = spec(config.task)
     threshold = getattr(task.success, "threshold", None)
     env = task.make()
-    cached = {}
+    # a row is reused only when played the same way: same actor, episodes, seeds, threshold, horizon
+    def played_as(row: dict) -> tuple:
+        return tuple(row.get(k) for k in ("sha256", "episodes", "seed", "threshold", "horizon"))
+
+    path = out / "snapshots.json"
+    cached: dict[tuple, dict] = {}
     try:
-        cached = {(r["sha256"], r["episodes"]): r for r in load_json_limited(out / "snapshots.json")["rows"]}
+        cached = {played_as(r): r for r in load_json_limited(path)["rows"]}
     except (PagarBenchError, KeyError, TypeError):
-        pass  # none yet, or one from before rows kept their actor's hash: played again
-    rows = []
+        pass  # none yet (or unreadable): every snapshot is played
+
+    def save(rows: list[dict]) -> None:
+        write_json_atomic(path, {"task": config.task, "seeds": "training range, train_seed(seed, 99000 + i)",
+                                 "rows": rows})
+
+    rows: list[dict] = []
     for step in steps:
-        actor, card = MLPActor.load(_snapshot_path(out, config, step))
-        row = cached.get((card["sha256"], episodes))
+        try:
+            actor, card = MLPActor.load(_snapshot_path(out, config, step))
+        except PagarBenchError as err:
+            if step != steps[-1]:
+                raise
+            _log(f"step {step:>9,}: skipped, its actor does not load yet (a checkpoint writing it?): {err}")
+            break
+        how = {"sha256": card["sha256"], "episodes": episodes, "seed": config.seed, "threshold": threshold,
+               "horizon": task.horizon}
+        row = cached.get(played_as(how))
         if row is None or row.get("step") != step or "ended_early" not in row:
             played = [play_episode(env, actor, s) for s in _eval_seeds(config, episodes)]
             returns = np.array([p[0] for p in played])
             lengths = np.array([p[1] for p in played])
-            row = {"step": step, "episodes": episodes, "sha256": card["sha256"],
+            row = {"step": step, **how,
                    "mean_return": float(returns.mean()), "std_return": float(returns.std()),
                    "min_return": float(returns.min()),
                    "success_rate": None if threshold is None else float(np.mean(returns >= threshold)),
                    "mean_length": float(lengths.mean()),
                    # episodes that ended before the horizon: a fall (Hopper, Walker2d, Ant terminate then)
                    "ended_early": int(np.sum(lengths < task.horizon))}
+            # kept as it comes, with the rows not reached yet: an interrupted call loses nothing played
+            save([*rows, row, *(r for k, r in cached.items() if k[0] != row["sha256"] and r not in rows)])
         rows.append(row)
         success = "" if threshold is None else f", success {row['success_rate']:.2f} (return >= {threshold:g})"
         _log(f"step {row['step']:>9,}: return {row['mean_return']:.1f} +- {row['std_return']:.1f} "
              f"(min {row['min_return']:.1f}){success}, {row['ended_early']} of {episodes} ended early")
     env.close()
-    write_json_atomic(out / "snapshots.json", {"task": config.task, "seeds": "training range, train_seed(seed, 99000 + i)",
-                                               "rows": rows})
+    save(rows)
     return rows
 
 
