@@ -271,6 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="pagar-bench",
         description="Task suite, learned-reward wrappers and benchmark for PAGAR and its baselines.",
     )
+    from pagar_bench import __version__
+
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("tasks", help="list the task suite", description="List the registered tasks.")

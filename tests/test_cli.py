@@ -21,6 +21,14 @@ def test_every_subcommand_has_help(capsys):
         assert "usage: pagar-bench " + name in capsys.readouterr().out
 
 
+def test_version_prints_the_package_version(capsys):
+    from pagar_bench import __version__
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"pagar-bench {__version__}"
+
+
 def test_tasks_lists_the_suite_with_predicate_threshold_and_expert(capsys):
     assert main(["tasks", "--json"]) == 0
     rows = {r["id"]: r for r in json.loads(capsys.readouterr().out)}
