@@ -553,9 +553,9 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
     task = spec(config.task)
     threshold = getattr(task.success, "threshold", None)
     env = task.make()
-    # a row is reused only when played the same way: same actor, episodes, seeds, threshold, horizon
+    # a row is reused only when played the same way: same step and actor, episodes, seeds, threshold, horizon
     def played_as(row: dict) -> tuple:
-        return tuple(row.get(k) for k in ("sha256", "episodes", "seed", "threshold", "horizon"))
+        return tuple(row.get(k) for k in ("step", "sha256", "episodes", "seed", "threshold", "horizon"))
 
     path = out / "snapshots.json"
     cached: dict[tuple, dict] = {}
@@ -577,22 +577,23 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
                 raise
             _log(f"step {step:>9,}: skipped, its actor does not load yet (a checkpoint writing it?): {err}")
             break
-        how = {"sha256": card["sha256"], "episodes": episodes, "seed": config.seed, "threshold": threshold,
-               "horizon": task.horizon}
+        how = {"step": step, "sha256": card["sha256"], "episodes": episodes, "seed": config.seed,
+               "threshold": threshold, "horizon": task.horizon}
         row = cached.get(played_as(how))
-        if row is None or row.get("step") != step or "ended_early" not in row:
+        if row is None:
             played = [play_episode(env, actor, s) for s in _eval_seeds(config, episodes)]
             returns = np.array([p[0] for p in played])
             lengths = np.array([p[1] for p in played])
-            row = {"step": step, **how,
+            row = {**how,
                    "mean_return": float(returns.mean()), "std_return": float(returns.std()),
                    "min_return": float(returns.min()),
                    "success_rate": None if threshold is None else float(np.mean(returns >= threshold)),
                    "mean_length": float(lengths.mean()),
                    # episodes that ended before the horizon: a fall (Hopper, Walker2d, Ant terminate then)
                    "ended_early": int(np.sum(lengths < task.horizon))}
-            # kept as it comes, with the rows not reached yet: an interrupted call loses nothing played
-            save([*rows, row, *(r for k, r in cached.items() if k[0] != row["sha256"] and r not in rows)])
+            # saved into the cache as it comes: an interrupted call loses nothing it played
+            cached[played_as(row)] = row
+            save(list(cached.values()))
         rows.append(row)
         success = "" if threshold is None else f", success {row['success_rate']:.2f} (return >= {threshold:g})"
         _log(f"step {row['step']:>9,}: return {row['mean_return']:.1f} +- {row['std_return']:.1f} "
