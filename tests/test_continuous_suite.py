@@ -574,6 +574,48 @@ def test_ant_trains_with_sac_on_the_first_27_dims_and_exports_an_actor_of_the_wh
         train(dataclasses.replace(config, steps=120), out)
 
 
+def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buffer_first(tmp_path, capsys):
+    from stable_baselines3 import SAC
+
+    from pagar_bench.experts.train_locomotion import main
+
+    out, carry = tmp_path / "run", tmp_path / "repo" / "carry" / "ant"
+    common = ["train", "--task", "PAGAR/Ant-v0", "--out", str(out), "--checkpoint-every", "60", "--log-every", "60",
+              "--eval-episodes", "1", "--final-eval-episodes", "1", "--algo-kwargs", json.dumps(TINY),
+              "--carry", str(carry)]
+    assert main([*common, "--steps", "120"]) == 0
+    # the carry: the checkpoint without its replay buffer, the monitor, the actors
+    assert sorted(p.name for p in (carry / "checkpoint").iterdir()) == ["model.zip", "state.json"]
+    assert (carry / "train.monitor.csv").read_bytes() == (out / "train.monitor.csv").read_bytes()
+    assert sorted(p.name for p in (carry / "actors").glob("*.safetensors")) == ["ant-120.safetensors",
+                                                                               "ant-60.safetensors"]
+    before = SAC.load(out / "checkpoint" / "model.zip", device="cpu")
+    assert before.num_timesteps == 120
+    header, rows = _read_monitor(carry / "train.monitor.csv")
+    shutil.rmtree(out)  # a new machine: runs/ is gone, the committed carry is there
+    capsys.readouterr()
+
+    assert main([*common, "--steps", "240"]) == 0
+    log = capsys.readouterr().out
+    assert f"restored {out} from the carry in {carry}" in log
+    assert "from checkpoint at step 120 (replay buffer not carried: 50 steps refill it, resume 1)" in log
+    record = json.loads((out / "result.json").read_text())
+    assert record["frames"] == 240 and record["refills"] == [{"step": 120, "steps": 50}]
+    assert [e["step"] for e in record["evals"]] == [60, 120, 180, 240]
+    after = SAC.load(out / "checkpoint" / "model.zip", device="cpu")
+    # the 50 refill steps took no gradient step; the other 70 one each
+    assert after._n_updates == before._n_updates + 70
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    assert "replay_buffer" not in state and state["resumes"] == 1 and state["refills"] == record["refills"]
+    assert (out / "checkpoint" / "replay_buffer.pkl").is_file()  # a whole checkpoint again
+    assert json.loads((carry / "checkpoint" / "state.json").read_text())["num_timesteps"] == 240
+    assert sorted(p.name for p in (out / "actors").glob("*.safetensors")) == [
+        "ant-120.safetensors", "ant-180.safetensors", "ant-240.safetensors", "ant-60.safetensors"]
+    # the monitor kept the first machine's episodes and went on after them
+    header_after, rows_after = _read_monitor(out / "train.monitor.csv")
+    assert header_after == header and rows_after[:len(rows)] == rows and len(rows_after) > len(rows)
+
+
 def test_a_run_of_another_algorithm_is_not_resumed_exported_or_served(tmp_path):
     import pagar_bench.experts.locomotion as locomotion
 

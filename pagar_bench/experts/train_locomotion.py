@@ -26,7 +26,12 @@ copies both into the package
 (``pagar_bench/experts/weights/``), where :mod:`pagar_bench.experts.locomotion` loads them as
 the task's expert. Checkpoints are SB3's own format (a zip with pickled parts, and a pickled
 replay buffer): they are this machine's working files, read back only by ``train`` from the
-folder it wrote; what ships is the safetensors actor alone.
+folder it wrote (or from its carry, below); what ships is the safetensors actor alone.
+
+``train --carry DIR`` also copies each checkpoint, without its replay buffer, into ``DIR``, a
+folder of the repository to commit (``carry/`` holds the runs in progress): a run longer than
+a session goes on at the next session on another machine with the same command, refilling its
+replay buffer first (:func:`train`).
 
 Hyperparameters (:data:`ZOO_HYPERPARAMETERS`): rl-baselines3-zoo's MuJoCo block (its
 ``hyperparams/sac.yml``, "=== Mujoco Envs ===", read at commit c94924e): ``n_timesteps 1e6``,
@@ -327,7 +332,7 @@ def _saved_config(out: Path, ckpt: Path, state: dict) -> LocomotionTrainConfig:
 
 
 def _save_checkpoint(model: Any, out: Path, config: LocomotionTrainConfig, wall_s: float, evals: list,
-                     resumes: int, t_start: float) -> None:
+                     resumes: int, t_start: float, refills: list) -> None:
     from pagar_bench.files import atomic_dir, write_json_atomic
 
     monitor = {"bytes": (out / MONITOR).stat().st_size, "t_start": t_start}
@@ -339,7 +344,7 @@ def _save_checkpoint(model: Any, out: Path, config: LocomotionTrainConfig, wall_
                                                "obs_dims": config.obs_dims(),
                                                "num_timesteps": int(model.num_timesteps),
                                                "wall_s": wall_s, "evals": evals, "resumes": resumes,
-                                               "monitor": monitor})
+                                               "monitor": monitor, "refills": refills})
     # checkpoint/ is whole again: older ones left by a kill mid-swap (.old) and half-written
     # ones left by a kill mid-save (.tmp) are stale
     for stale in [*_old_checkpoints(out), *out.glob(f".{CHECKPOINT}.*.tmp")]:
@@ -349,6 +354,50 @@ def _save_checkpoint(model: Any, out: Path, config: LocomotionTrainConfig, wall_
 
 
 ACTORS = "actors"
+SNAPSHOTS = "snapshots.json"
+# a checkpoint restored from a carry (below) has no replay buffer; its state.json says so
+NOT_CARRIED = "not carried"
+
+
+def save_carry(out: Path, carry: Path) -> None:
+    """Copy into ``carry`` what another machine needs to go on with the run in ``out``: the
+    latest checkpoint's model (weights and optimiser states, a few MB) and state, the monitor
+    file, the actor snapshots and ``snapshots.json``. Not the replay buffer (up to 1M
+    transitions, hundreds of MB): a run restored from a carry refills it (:func:`train`).
+    ``carry`` is replaced as a whole, so a kill leaves the previous carry intact.
+
+    A carry is meant to be committed: a session's machine (and ``runs/``) can be gone at the
+    next session, and an expert's 1M steps take longer than one session (Ant: ~3.6 h)."""
+    from pagar_bench.files import atomic_dir
+
+    ckpt = _checkpoint_dir(out)
+    if ckpt is None:
+        raise PagarBenchError(f"{out}: no checkpoint to carry")
+    with atomic_dir(carry) as tmp:
+        (tmp / CHECKPOINT).mkdir()
+        for name in ("model.zip", "state.json"):
+            shutil.copy2(ckpt / name, tmp / CHECKPOINT / name)
+        shutil.copy2(out / MONITOR, tmp / MONITOR)
+        if (out / ACTORS).is_dir():
+            shutil.copytree(out / ACTORS, tmp / ACTORS)
+        if (out / SNAPSHOTS).is_file():
+            shutil.copy2(out / SNAPSHOTS, tmp / SNAPSHOTS)
+
+
+def _restore_carry(carry: Path, out: Path) -> None:
+    """Make ``out`` (which has no checkpoint) hold the run ``carry`` holds; its checkpoint is
+    written last, so a kill mid-way leaves no checkpoint and the next start restores again."""
+    from pagar_bench.files import atomic_dir, load_json_limited, write_json_atomic
+
+    state = load_json_limited(carry / CHECKPOINT / "state.json")
+    shutil.copy2(carry / MONITOR, out / MONITOR)
+    if (carry / ACTORS).is_dir():
+        shutil.copytree(carry / ACTORS, out / ACTORS, dirs_exist_ok=True)
+    if (carry / SNAPSHOTS).is_file():
+        shutil.copy2(carry / SNAPSHOTS, out / SNAPSHOTS)
+    with atomic_dir(out / CHECKPOINT) as tmp:
+        shutil.copy2(carry / CHECKPOINT / "model.zip", tmp / "model.zip")
+        write_json_atomic(tmp / "state.json", {**state, "replay_buffer": NOT_CARRIED})
 
 
 def _snapshot_path(out: Path, config: LocomotionTrainConfig, step: int) -> Path:
@@ -435,8 +484,16 @@ class _ProgressLog:
         return ProgressLog()
 
 
-def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = None) -> dict:
-    """Train (or resume) the expert of ``config.task`` into ``out``; the result record."""
+def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = None,
+          carry: str | Path | None = None) -> dict:
+    """Train (or resume) the expert of ``config.task`` into ``out``; the result record.
+
+    ``carry``: after each checkpoint, :func:`save_carry` copies the run there; when ``out`` has
+    no checkpoint (a new machine) and ``carry`` has one, the run goes on from it. Its replay
+    buffer was not carried: the first ``learning_starts`` steps after such a restore only
+    collect transitions with the restored policy (no gradient steps), as a fresh run's first
+    steps do with random actions; these steps count as env steps and are listed in the state's
+    and the result's ``refills``."""
     import torch
 
     from pagar_bench.files import load_json_limited, write_json_atomic
@@ -448,9 +505,16 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     out.mkdir(parents=True, exist_ok=True)
     config.task = spec(config.task).id  # "Hopper" and "PAGAR/Hopper-v0" are the same run
     config.task_name()  # refuses a non-locomotion task before anything is written
+    carry = None if carry is None else Path(carry)
     ckpt = _checkpoint_dir(out)
+    if ckpt is None and carry is not None and (carry / CHECKPOINT / "state.json").is_file():
+        _restore_carry(carry, out)
+        ckpt = _checkpoint_dir(out)
+        _log(f"restored {out} from the carry in {carry}")
     state = None if ckpt is None else load_json_limited(ckpt / "state.json")
     evals: list = []
+    refills: list = []
+    refill = 0
     wall_before = 0.0
     resumes = 0
     if state is not None:
@@ -474,9 +538,15 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     if state is not None:
         model = cls.load(ckpt / "model.zip", env=env, device="cpu")
         buffer = ""
+        refills = list(state.get("refills", []))
         if hasattr(model, "load_replay_buffer"):
-            model.load_replay_buffer(ckpt / "replay_buffer.pkl")
-            buffer = f"replay buffer {model.replay_buffer.size():,} transitions, "
+            if state.get("replay_buffer") == NOT_CARRIED:
+                refill = min(int(model.learning_starts), config.steps - model.num_timesteps,
+                             config.checkpoint_every - model.num_timesteps % config.checkpoint_every)
+                buffer = f"replay buffer not carried: {refill:,} steps refill it, "
+            else:
+                model.load_replay_buffer(ckpt / "replay_buffer.pkl")
+                buffer = f"replay buffer {model.replay_buffer.size():,} transitions, "
         evals, wall_before = list(state["evals"]), float(state["wall_s"])
         # fresh episode seeds for the rest of the run: the fresh run used index 0, the k-th
         # resume (k = 1, 2, ...) uses index k (a state.json from before the counter: no resumes)
@@ -491,6 +561,11 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     t_start = env.t_start
     callback = _ProgressLog.make(config.log_every)
     start = time.perf_counter()
+    if refill > 0:  # collect with the restored policy, no updates (see the docstring)
+        gradient_steps, model.gradient_steps = model.gradient_steps, 0
+        refills.append({"step": int(model.num_timesteps), "steps": refill})
+        model.learn(refill, reset_num_timesteps=False, callback=callback, progress_bar=False)
+        model.gradient_steps = gradient_steps
     while model.num_timesteps < config.steps:
         chunk = min(config.checkpoint_every - model.num_timesteps % config.checkpoint_every,
                     config.steps - model.num_timesteps)
@@ -498,7 +573,9 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
         mean = _evaluate(model, config.task, _eval_seeds(config, config.eval_episodes), obs_dims)
         evals.append({"step": int(model.num_timesteps), "mean_return": mean, "episodes": config.eval_episodes})
         wall = wall_before + time.perf_counter() - start
-        _save_checkpoint(model, out, config, wall, evals, resumes, t_start)
+        _save_checkpoint(model, out, config, wall, evals, resumes, t_start, refills)
+        if carry is not None:
+            save_carry(out, carry)
         _log(f"checkpoint at step {model.num_timesteps:,}: deterministic return {mean:.1f} "
              f"({config.eval_episodes} training-range seeds), {wall / 3600:.2f} h so far")
     final = _evaluate(model, config.task, _eval_seeds(config, config.final_eval_episodes), obs_dims)
@@ -519,6 +596,7 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
         "final_return_episodes": config.final_eval_episodes,
         "final_return_seeds": "training range, train_seed(seed, 99000 + i)",
         "evals": evals,
+        "refills": refills,
         "wall_s": round(wall, 1),
         "git_commit": git_commit(),
         "versions": {"python": platform.python_version(), "stable-baselines3": stable_baselines3.__version__,
@@ -610,7 +688,7 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
     def played_as(row: dict) -> tuple:
         return tuple(row.get(k) for k in ("step", "sha256", "episodes", "seed", "threshold", "horizon"))
 
-    path = out / "snapshots.json"
+    path = out / SNAPSHOTS
     cached: dict[tuple, dict] = {}
     try:
         cached = {played_as(r): r for r in load_json_limited(path)["rows"]}
@@ -671,6 +749,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-episodes", type=int, default=defaults.eval_episodes)
     p.add_argument("--final-eval-episodes", type=int, default=defaults.final_eval_episodes)
     p.add_argument("--algo-kwargs", default="{}", help="JSON dict of TQC/SAC/ARS overrides (tiny test budgets)")
+    p.add_argument("--carry", type=Path, default=None,
+                   help="copy each checkpoint (no replay buffer) here, to commit; a new machine goes on from it")
     e = sub.add_parser("export", help="export a run's actor to safetensors")
     e.add_argument("out", type=Path)
     e.add_argument("--install", action="store_true", help="copy into pagar_bench/experts/weights/")
@@ -692,7 +772,7 @@ def main(argv: list[str] | None = None) -> int:
                 final_eval_episodes=args.final_eval_episodes, algo_kwargs=algo_kwargs)
             command = "python -m pagar_bench.experts.train_locomotion " + " ".join(
                 shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
-            train(config, args.out, command=command)
+            train(config, args.out, command=command, carry=args.carry)
         elif args.command == "snapshots":
             snapshots(args.out, episodes=args.episodes)
         else:
