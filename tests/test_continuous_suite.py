@@ -615,6 +615,33 @@ def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buff
     header_after, rows_after = _read_monitor(out / "train.monitor.csv")
     assert header_after == header and rows_after[:len(rows)] == rows and len(rows_after) > len(rows)
 
+    # this machine's runs/ is kept while another machine takes the carried run on to 300: the
+    # carry is further on, so it is restored over the older checkpoint here
+    elsewhere = tmp_path / "elsewhere"
+    shutil.copytree(out, elsewhere)
+    assert main([*common[:4], str(elsewhere), *common[5:], "--steps", "300"]) == 0
+    shutil.copytree(carry, tmp_path / "carry-at-300")
+    capsys.readouterr()
+    assert main([*common, "--steps", "360"]) == 0
+    log = capsys.readouterr().out
+    assert "from the carry in" in log and "(step 300)" in log and "at step 300 (replay buffer not carried" in log
+    assert json.loads((out / "result.json").read_text())["refills"] == [{"step": 120, "steps": 50},
+                                                                        {"step": 300, "steps": 50}]
+    # a checkpoint here (360) further on than the carry (an older commit's, 300) is not replaced by it
+    shutil.rmtree(carry)
+    shutil.copytree(tmp_path / "carry-at-300", carry)
+    capsys.readouterr()
+    assert main([*common, "--steps", "420"]) == 0
+    log = capsys.readouterr().out
+    # (its buffer: the 50 refilled at 300 and the 10 steps to 360)
+    assert "from the carry" not in log and "at step 360 (replay buffer 60 transitions" in log
+    assert json.loads((carry / "checkpoint" / "state.json").read_text())["num_timesteps"] == 420
+    # a carry of another run is refused before anything is written
+    carried = (carry / "checkpoint" / "state.json").read_bytes()
+    assert main([*common, "--steps", "480", "--seed", "1"]) == 2
+    assert "holds a run of PAGAR/Ant-v0 seed 0" in capsys.readouterr().err
+    assert (carry / "checkpoint" / "state.json").read_bytes() == carried
+
 
 def test_a_run_of_another_algorithm_is_not_resumed_exported_or_served(tmp_path):
     import pagar_bench.experts.locomotion as locomotion

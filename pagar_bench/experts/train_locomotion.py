@@ -331,6 +331,25 @@ def _saved_config(out: Path, ckpt: Path, state: dict) -> LocomotionTrainConfig:
     return config
 
 
+def _check_same_run(where: Path, ckpt: Path, state: dict, config: LocomotionTrainConfig) -> None:
+    """Refuse to go on, in ``config``, with the run whose checkpoint (in ``ckpt``, of the run
+    folder or carry ``where``) ``state`` is, when it is another run: another task, seed,
+    algorithm overrides or observation dims."""
+    saved = _saved_config(where, ckpt, state)
+    if (saved.task, saved.seed, saved.algo_kwargs) != (config.task, config.seed, config.algo_kwargs):
+        raise PagarBenchError(
+            f"{where} holds a run of {saved.task} seed {saved.seed} (algo overrides {saved.algo_kwargs}); "
+            "resume it with the same --task/--seed, or train into another --out (and --carry)"
+        )
+    if state.get("obs_dims") != config.obs_dims():  # a state.json from before the field: all dims
+        def reads(dims: int | None) -> str:
+            return "the whole observation" if dims is None else f"its first {dims} observation dimensions"
+        raise PagarBenchError(
+            f"{where} holds a run that read {reads(state.get('obs_dims'))}; {config.task}'s expert reads "
+            f"{reads(config.obs_dims())} now (train_locomotion.OBSERVATION_DIMS): train into another --out"
+        )
+
+
 def _save_checkpoint(model: Any, out: Path, config: LocomotionTrainConfig, wall_s: float, evals: list,
                      resumes: int, t_start: float, refills: list) -> None:
     from pagar_bench.files import atomic_dir, write_json_atomic
@@ -385,8 +404,9 @@ def save_carry(out: Path, carry: Path) -> None:
 
 
 def _restore_carry(carry: Path, out: Path) -> None:
-    """Make ``out`` (which has no checkpoint) hold the run ``carry`` holds; its checkpoint is
-    written last, so a kill mid-way leaves no checkpoint and the next start restores again."""
+    """Make ``out`` hold the run ``carry`` holds (replacing an older checkpoint of that run);
+    the checkpoint is written last, so a kill mid-way leaves the old one (or none) and the next
+    start restores again."""
     from pagar_bench.files import atomic_dir, load_json_limited, write_json_atomic
 
     state = load_json_limited(carry / CHECKPOINT / "state.json")
@@ -488,8 +508,9 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
           carry: str | Path | None = None) -> dict:
     """Train (or resume) the expert of ``config.task`` into ``out``; the result record.
 
-    ``carry``: after each checkpoint, :func:`save_carry` copies the run there; when ``out`` has
-    no checkpoint (a new machine) and ``carry`` has one, the run goes on from it. Its replay
+    ``carry``: after each checkpoint, :func:`save_carry` copies the run there; when ``carry``
+    holds the run further on than ``out`` (a new machine: ``out`` has no checkpoint), the run
+    goes on from the carry; one of another run is refused before anything is written. Its replay
     buffer was not carried: the first ``learning_starts`` steps after such a restore only
     collect transitions with the restored policy (no gradient steps), as a fresh run's first
     steps do with random actions; these steps count as env steps and are listed in the state's
@@ -507,30 +528,23 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     config.task_name()  # refuses a non-locomotion task before anything is written
     carry = None if carry is None else Path(carry)
     ckpt = _checkpoint_dir(out)
-    if ckpt is None and carry is not None and (carry / CHECKPOINT / "state.json").is_file():
-        _restore_carry(carry, out)
-        ckpt = _checkpoint_dir(out)
-        _log(f"restored {out} from the carry in {carry}")
     state = None if ckpt is None else load_json_limited(ckpt / "state.json")
+    if state is not None:
+        _check_same_run(out, ckpt, state, config)
+    if carry is not None and (carry / CHECKPOINT / "state.json").is_file():
+        carried = load_json_limited(carry / CHECKPOINT / "state.json")
+        _check_same_run(carry, carry / CHECKPOINT, carried, config)  # before it is overwritten
+        # another machine may have taken the run further than this one's own checkpoint
+        if state is None or int(carried["num_timesteps"]) > int(state["num_timesteps"]):
+            _restore_carry(carry, out)
+            ckpt = _checkpoint_dir(out)
+            state = load_json_limited(ckpt / "state.json")
+            _log(f"restored {out} from the carry in {carry} (step {int(state['num_timesteps']):,})")
     evals: list = []
     refills: list = []
     refill = 0
     wall_before = 0.0
     resumes = 0
-    if state is not None:
-        saved = _saved_config(out, ckpt, state)
-        if (saved.task, saved.seed, saved.algo_kwargs) != (config.task, config.seed, config.algo_kwargs):
-            raise PagarBenchError(
-                f"{out} holds a run of {saved.task} seed {saved.seed} (algo overrides {saved.algo_kwargs}); "
-                "resume it with the same --task/--seed, or train into another --out"
-            )
-        if state.get("obs_dims") != config.obs_dims():  # a state.json from before the field: all dims
-            def reads(dims: int | None) -> str:
-                return "the whole observation" if dims is None else f"its first {dims} observation dimensions"
-            raise PagarBenchError(
-                f"{out} holds a run that read {reads(state.get('obs_dims'))}; {config.task}'s expert reads "
-                f"{reads(config.obs_dims())} now (train_locomotion.OBSERVATION_DIMS): train into another --out"
-            )
     obs_dims = config.obs_dims()
     env = _make_env(config.task, out, _prepare_monitor(out / MONITOR, config.task, state), obs_dims)
     algo = config.algo()
