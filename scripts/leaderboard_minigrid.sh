@@ -22,6 +22,21 @@ publish() {
     done
     if [ "$OUT" = leaderboards ]; then python scripts/update_readme.py; fi
 }
+# A new machine has no results folder, but the published records are committed: they are the
+# sweep's own records (publish copies them), so they seed it and are not run again. A record
+# already in the results folder is kept as it is.
+for suite in minigrid minigrid-transfer; do
+    if [ -d "$OUT/runs/$suite" ]; then
+        mkdir -p "$RESULTS/$suite/runs"
+        copied=0
+        for record in "$OUT/runs/$suite"/*.json; do
+            [ -e "$record" ] || continue
+            target="$RESULTS/$suite/runs/$(basename "$record")"
+            if [ ! -e "$target" ]; then cp "$record" "$target"; copied=$((copied + 1)); fi
+        done
+        echo "[pagar-bench] $suite: $copied published records copied into $RESULTS/$suite/runs"
+    fi
+done
 for seeds in 0-4 5-9; do
     for task in PAGAR/DoorKey-6x6-v0 PAGAR/SimpleCrossingS9N1-v0; do
         pagar-bench sweep --suite minigrid --tasks "$task" --seeds "$seeds" --results "$RESULTS/minigrid" "$@"
