@@ -25,16 +25,27 @@ publish() {
 # A new machine has no results folder, but the published records are committed: they are the
 # sweep's own records (publish copies them), so they seed it and are not run again. A record
 # already in the results folder is kept as it is.
+case " $* " in *" --dry-run "*) dry=1 ;; *) dry=0 ;; esac
 for suite in minigrid minigrid-transfer; do
     if [ -d "$OUT/runs/$suite" ]; then
-        mkdir -p "$RESULTS/$suite/runs"
         copied=0
         for record in "$OUT/runs/$suite"/*.json; do
             [ -e "$record" ] || continue
             target="$RESULTS/$suite/runs/$(basename "$record")"
-            if [ ! -e "$target" ]; then cp "$record" "$target"; copied=$((copied + 1)); fi
+            if [ ! -e "$target" ]; then
+                copied=$((copied + 1))
+                if [ "$dry" = 0 ]; then  # whole or not at all: a kill mid-copy leaves no torn record
+                    mkdir -p "$RESULTS/$suite/runs"
+                    cp "$record" "$RESULTS/$suite/runs/.seed.$(basename "$record").tmp"
+                    mv "$RESULTS/$suite/runs/.seed.$(basename "$record").tmp" "$target"
+                fi
+            fi
         done
-        echo "[pagar-bench] $suite: $copied published records copied into $RESULTS/$suite/runs"
+        if [ "$dry" = 0 ]; then
+            echo "[pagar-bench] $suite: $copied published records copied into $RESULTS/$suite/runs"
+        else
+            echo "[pagar-bench] $suite: dry run, $copied published records not copied (counted as missing below)"
+        fi
     fi
 done
 for seeds in 0-4 5-9; do

@@ -636,11 +636,26 @@ def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buff
     # (its buffer: the 50 refilled at 300 and the 10 steps to 360)
     assert "from the carry" not in log and "at step 360 (replay buffer 60 transitions" in log
     assert json.loads((carry / "checkpoint" / "state.json").read_text())["num_timesteps"] == 420
-    # a carry of another run is refused before anything is written
+    # a save_carry killed between its two renames left only the previous carry, as .ant.*.old
     carried = (carry / "checkpoint" / "state.json").read_bytes()
-    assert main([*common, "--steps", "480", "--seed", "1"]) == 2
-    assert "holds a run of PAGAR/Ant-v0 seed 0" in capsys.readouterr().err
-    assert (carry / "checkpoint" / "state.json").read_bytes() == carried
+    carry.rename(carry.parent / ".ant.1234abcd.old")
+    # a refill longer than the stretch to the next checkpoint (50 > 30) does not skip that
+    # checkpoint: 30 refill steps, checkpoint at 450, 20 more and 10 updated steps, checkpoint at 480
+    fresh = tmp_path / "fresh"
+    stretch = [*common[:4], str(fresh), "--checkpoint-every", "30", *common[7:]]
+    assert main([*stretch, "--steps", "480"]) == 0
+    assert "(step 420)" in capsys.readouterr().out and not list(carry.parent.glob(".ant.*"))
+    record = json.loads((fresh / "result.json").read_text())
+    assert [e["step"] for e in record["evals"]][-3:] == [420, 450, 480]
+    assert record["refills"][-2:] == [{"step": 420, "steps": 30}, {"step": 450, "steps": 20}]
+    assert SAC.load(fresh / "checkpoint" / "model.zip", device="cpu")._n_updates == \
+        SAC.load(out / "checkpoint" / "model.zip", device="cpu")._n_updates + 10
+    # a carry of another run is refused before anything is written (a new machine: no checkpoint here)
+    carried = (carry / "checkpoint" / "state.json").read_bytes()
+    other = tmp_path / "other"
+    assert main([*common[:4], str(other), *common[5:], "--steps", "540", "--seed", "1"]) == 2
+    assert f"{carry} holds a run of PAGAR/Ant-v0 seed 0" in capsys.readouterr().err
+    assert (carry / "checkpoint" / "state.json").read_bytes() == carried and not (other / "checkpoint").exists()
 
 
 def test_a_run_of_another_algorithm_is_not_resumed_exported_or_served(tmp_path):

@@ -387,11 +387,13 @@ def save_carry(out: Path, carry: Path) -> None:
 
     A carry is meant to be committed: a session's machine (and ``runs/``) can be gone at the
     next session, and an expert's 1M steps take longer than one session (Ant: ~3.6 h)."""
-    from pagar_bench.files import atomic_dir
+    from pagar_bench.files import atomic_dir, clean_interrupted_writes
 
     ckpt = _checkpoint_dir(out)
     if ckpt is None:
         raise PagarBenchError(f"{out}: no checkpoint to carry")
+    carry.parent.mkdir(parents=True, exist_ok=True)
+    clean_interrupted_writes(carry.parent, names=[carry.name])  # what a kill mid-save left
     with atomic_dir(carry) as tmp:
         (tmp / CHECKPOINT).mkdir()
         for name in ("model.zip", "state.json"):
@@ -411,8 +413,9 @@ def _restore_carry(carry: Path, out: Path) -> None:
 
     state = load_json_limited(carry / CHECKPOINT / "state.json")
     shutil.copy2(carry / MONITOR, out / MONITOR)
+    shutil.rmtree(out / ACTORS, ignore_errors=True)  # the carry's history is the run's now
     if (carry / ACTORS).is_dir():
-        shutil.copytree(carry / ACTORS, out / ACTORS, dirs_exist_ok=True)
+        shutil.copytree(carry / ACTORS, out / ACTORS)
     if (carry / SNAPSHOTS).is_file():
         shutil.copy2(carry / SNAPSHOTS, out / SNAPSHOTS)
     with atomic_dir(out / CHECKPOINT) as tmp:
@@ -517,7 +520,7 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     and the result's ``refills``."""
     import torch
 
-    from pagar_bench.files import load_json_limited, write_json_atomic
+    from pagar_bench.files import clean_interrupted_writes, load_json_limited, write_json_atomic
     from pagar_bench.provenance import git_commit
     from pagar_bench.tasks import spec, train_seed
 
@@ -527,11 +530,15 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     config.task = spec(config.task).id  # "Hopper" and "PAGAR/Hopper-v0" are the same run
     config.task_name()  # refuses a non-locomotion task before anything is written
     carry = None if carry is None else Path(carry)
+    if carry is not None:  # a save_carry killed mid-swap left the previous carry as .NAME.*.old
+        clean_interrupted_writes(carry.parent, names=[carry.name])
     ckpt = _checkpoint_dir(out)
     state = None if ckpt is None else load_json_limited(ckpt / "state.json")
     if state is not None:
         _check_same_run(out, ckpt, state, config)
-    if carry is not None and (carry / CHECKPOINT / "state.json").is_file():
+    if carry is not None and not (carry / CHECKPOINT / "state.json").is_file():
+        _log(f"no carry in {carry} yet: the first checkpoint writes it")
+    elif carry is not None:
         carried = load_json_limited(carry / CHECKPOINT / "state.json")
         _check_same_run(carry, carry / CHECKPOINT, carried, config)  # before it is overwritten
         # another machine may have taken the run further than this one's own checkpoint
@@ -555,8 +562,7 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
         refills = list(state.get("refills", []))
         if hasattr(model, "load_replay_buffer"):
             if state.get("replay_buffer") == NOT_CARRIED:
-                refill = min(int(model.learning_starts), config.steps - model.num_timesteps,
-                             config.checkpoint_every - model.num_timesteps % config.checkpoint_every)
+                refill = max(0, min(int(model.learning_starts), config.steps - model.num_timesteps))
                 buffer = f"replay buffer not carried: {refill:,} steps refill it, "
             else:
                 model.load_replay_buffer(ckpt / "replay_buffer.pkl")
@@ -575,15 +581,18 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     t_start = env.t_start
     callback = _ProgressLog.make(config.log_every)
     start = time.perf_counter()
-    if refill > 0:  # collect with the restored policy, no updates (see the docstring)
-        gradient_steps, model.gradient_steps = model.gradient_steps, 0
-        refills.append({"step": int(model.num_timesteps), "steps": refill})
-        model.learn(refill, reset_num_timesteps=False, callback=callback, progress_bar=False)
-        model.gradient_steps = gradient_steps
     while model.num_timesteps < config.steps:
         chunk = min(config.checkpoint_every - model.num_timesteps % config.checkpoint_every,
                     config.steps - model.num_timesteps)
-        model.learn(chunk, reset_num_timesteps=False, callback=callback, progress_bar=False)
+        if refill > 0:  # collect with the restored policy, no updates (see the docstring)
+            take = min(refill, chunk)
+            gradient_steps, model.gradient_steps = model.gradient_steps, 0
+            refills.append({"step": int(model.num_timesteps), "steps": take})
+            model.learn(take, reset_num_timesteps=False, callback=callback, progress_bar=False)
+            model.gradient_steps = gradient_steps
+            refill, chunk = refill - take, chunk - take
+        if chunk > 0:
+            model.learn(chunk, reset_num_timesteps=False, callback=callback, progress_bar=False)
         mean = _evaluate(model, config.task, _eval_seeds(config, config.eval_episodes), obs_dims)
         evals.append({"step": int(model.num_timesteps), "mean_return": mean, "episodes": config.eval_episodes})
         wall = wall_before + time.perf_counter() - start
