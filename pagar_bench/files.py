@@ -293,6 +293,31 @@ def check_writable(directory: str | os.PathLike) -> Path:
     return directory
 
 
+@contextlib.contextmanager
+def exclusive_lock(path: str | os.PathLike, busy: str) -> Iterator[None]:
+    """Hold an exclusive advisory lock (``flock``) on the file ``path`` for the block, the
+    holder's pid written in it; released when the block ends or the process dies. Another
+    process holding it: :class:`PagarBenchError` with ``busy`` (``{pid}``: the holder's pid)."""
+    import fcntl
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle = open(path, "a+")
+    try:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            raise PagarBenchError(busy.replace("{pid}", handle.read().strip() or "?")) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        yield
+    finally:
+        handle.close()  # releases the lock
+
+
 def clean_interrupted_writes(directory: str | os.PathLike, names: Iterable[str] | None = None) -> None:
     """Undo what writers killed mid-write (``kill -9``, power loss) left in ``directory``.
 

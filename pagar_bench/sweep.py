@@ -55,7 +55,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import fcntl
 import json
 import os
 import re
@@ -71,7 +70,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 from pagar_bench.errors import CorruptFileError, PagarBenchError
-from pagar_bench.files import atomic_dir, load_json_limited, write_json_atomic
+from pagar_bench.files import atomic_dir, exclusive_lock, load_json_limited, write_json_atomic
 from pagar_bench.records import InvalidRunError, cell_name, load_run, record_cell_name, validate_run
 
 BACKENDS = ("local", "ray")
@@ -326,23 +325,9 @@ def plan(root: str | os.PathLike, cells: Sequence[Cell], log: Callable[[str], No
 
 @contextlib.contextmanager
 def sweep_lock(root: Path) -> Iterator[None]:
-    root.mkdir(parents=True, exist_ok=True)
-    handle = open(root / ".sweep.lock", "a+")
-    try:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.seek(0)
-            holder = handle.read().strip() or "?"
-            raise PagarBenchError(f"another sweep (pid {holder}) is writing to {root}; wait for it to end, "
-                                  "or sweep into another --results folder") from None
-        handle.seek(0)
-        handle.truncate()
-        handle.write(f"{os.getpid()}\n")
-        handle.flush()
+    with exclusive_lock(root / ".sweep.lock", f"another sweep (pid {{pid}}) is writing to {root}; wait for it "
+                        "to end, or sweep into another --results folder"):
         yield
-    finally:
-        handle.close()  # releases the lock
 
 
 def _clean_leftovers(root: Path) -> None:

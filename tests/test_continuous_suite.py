@@ -644,7 +644,7 @@ def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buff
     fresh = tmp_path / "fresh"
     stretch = [*common[:4], str(fresh), "--checkpoint-every", "30", *common[7:]]
     assert main([*stretch, "--steps", "480"]) == 0
-    assert "(step 420)" in capsys.readouterr().out and not list(carry.parent.glob(".ant.*"))
+    assert "(step 420)" in capsys.readouterr().out and not list(carry.parent.glob(".ant.*.old"))
     record = json.loads((fresh / "result.json").read_text())
     assert [e["step"] for e in record["evals"]][-3:] == [420, 450, 480]
     assert record["refills"][-2:] == [{"step": 420, "steps": 30}, {"step": 450, "steps": 20}]
@@ -656,6 +656,28 @@ def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buff
     assert main([*common[:4], str(other), *common[5:], "--steps", "540", "--seed", "1"]) == 2
     assert f"{carry} holds a run of PAGAR/Ant-v0 seed 0" in capsys.readouterr().err
     assert (carry / "checkpoint" / "state.json").read_bytes() == carried and not (other / "checkpoint").exists()
+    # `resume CARRY` goes on with the carried run's own settings, without its command line
+    resumed = tmp_path / "resumed"
+    assert main(["resume", str(carry), "--out", str(resumed), "--steps", "540"]) == 0
+    record = json.loads((resumed / "result.json").read_text())
+    assert record["frames"] == 540 and record["evals"][-1]["step"] == 540 and record["seed"] == 0
+    assert record["command"].startswith("python -m pagar_bench.experts.train_locomotion train --task PAGAR/Ant-v0 "
+                                        f"--out {resumed} --steps 540 --seed 0 --checkpoint-every 30 ")
+    assert record["command"].endswith(f" --carry {carry}") and "--algo-kwargs" in record["command"]
+    assert main(["resume", str(tmp_path / "nothing")]) == 2
+    assert "no carried run here" in capsys.readouterr().err
+    # one process at a time trains a run folder, and a carry
+    import os
+
+    from pagar_bench.files import exclusive_lock
+
+    with exclusive_lock(resumed / ".train.lock", "held"):
+        assert main(["resume", str(carry), "--out", str(resumed), "--steps", "600"]) == 2
+        assert f"another process (pid {os.getpid()}) is training {resumed}" in capsys.readouterr().err
+    with exclusive_lock(carry.parent / ".ant.lock", "held"):
+        assert main(["resume", str(carry), "--out", str(tmp_path / "third"), "--steps", "600"]) == 2
+        assert f"is training into the carry {carry}" in capsys.readouterr().err
+    assert json.loads((carry / "checkpoint" / "state.json").read_text())["num_timesteps"] == 540
 
 
 def test_a_run_of_another_algorithm_is_not_resumed_exported_or_served(tmp_path):

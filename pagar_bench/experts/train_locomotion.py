@@ -65,7 +65,9 @@ episodes. ARS has no replay buffer: its checkpoint is the model.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
+import dataclasses
 import json
 import platform
 import shlex
@@ -517,19 +519,35 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     buffer was not carried: the first ``learning_starts`` steps after such a restore only
     collect transitions with the restored policy (no gradient steps), as a fresh run's first
     steps do with random actions; these steps count as env steps and are listed in the state's
-    and the result's ``refills``."""
+    and the result's ``refills``.
+
+    One process at a time trains a run folder, and a carry: a second is refused (it would cut
+    the first one's monitor file back to the checkpoint and overwrite its checkpoints)."""
+    from pagar_bench.files import exclusive_lock
+    from pagar_bench.tasks import spec
+
+    out = Path(out)
+    config.task = spec(config.task).id  # "Hopper" and "PAGAR/Hopper-v0" are the same run
+    config.task_name()  # refuses a non-locomotion task before anything is written
+    busy = "another process (pid {pid}) is training "
+    with contextlib.ExitStack() as locks:
+        locks.enter_context(exclusive_lock(out / ".train.lock", f"{busy}{out}: wait for it to end, or stop it"))
+        if carry is not None:
+            carry = Path(carry)
+            locks.enter_context(exclusive_lock(carry.parent / f".{carry.name}.lock",
+                                               f"{busy}into the carry {carry}: wait for it to end, or stop it"))
+        return _train(config, out, command, carry)
+
+
+def _train(config: LocomotionTrainConfig, out: Path, command: str | None, carry: Path | None) -> dict:
+    """:func:`train`, its locks held."""
     import torch
 
     from pagar_bench.files import clean_interrupted_writes, load_json_limited, write_json_atomic
     from pagar_bench.provenance import git_commit
-    from pagar_bench.tasks import spec, train_seed
+    from pagar_bench.tasks import train_seed
 
     torch.set_num_threads(1)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    config.task = spec(config.task).id  # "Hopper" and "PAGAR/Hopper-v0" are the same run
-    config.task_name()  # refuses a non-locomotion task before anything is written
-    carry = None if carry is None else Path(carry)
     if carry is not None:  # a save_carry killed mid-swap left the previous carry as .NAME.*.old
         clean_interrupted_writes(carry.parent, names=[carry.name])
     ckpt = _checkpoint_dir(out)
@@ -629,6 +647,24 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
     _log(f"done: {record['frames']:,} steps, final deterministic return {final:.1f}")
     env.close()
     return record
+
+
+def resume(carry: str | Path, out: str | Path | None = None, steps: int | None = None) -> dict:
+    """Go on with the run that the carry ``carry`` holds, with its own settings (its state.json),
+    in ``out`` (default ``runs/experts/<the carry's folder name>``), up to ``steps`` (default:
+    the run's own ``--steps``): the same as its ``train ... --carry`` command, without having to
+    know that command."""
+    from pagar_bench.files import clean_interrupted_writes, load_json_limited
+
+    carry = Path(carry)
+    clean_interrupted_writes(carry.parent, names=[carry.name])
+    if not (carry / CHECKPOINT / "state.json").is_file():
+        raise PagarBenchError(f"{carry}: no carried run here (train ... --carry {carry} writes one)")
+    config = _saved_config(carry, carry / CHECKPOINT, load_json_limited(carry / CHECKPOINT / "state.json"))
+    if steps is not None:
+        config = dataclasses.replace(config, steps=steps)  # checked by __post_init__
+    out = Path("runs") / "experts" / carry.name if out is None else Path(out)
+    return train(config, out, command=f"{train_command(config, out)} --carry {shlex.quote(str(carry))}", carry=carry)
 
 
 def export(out: str | Path, install: bool = False, weights_dir: str | Path | None = None,
@@ -779,6 +815,10 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--install", action="store_true", help="copy into pagar_bench/experts/weights/")
     e.add_argument("--step", type=int, default=None,
                    help="export the actor a checkpoint of this step left in OUT/actors/ (default: the latest)")
+    r = sub.add_parser("resume", help="go on with a carried run (carry/NAME) with its own settings")
+    r.add_argument("carry", type=Path)
+    r.add_argument("--out", type=Path, default=None, help="run folder (default runs/experts/NAME)")
+    r.add_argument("--steps", type=int, default=None, help="train up to this many steps (default: the run's own)")
     n = sub.add_parser("snapshots", help="compare the actors every checkpoint left (training-range seeds)")
     n.add_argument("out", type=Path)
     n.add_argument("--episodes", type=int, default=20)
@@ -796,6 +836,8 @@ def main(argv: list[str] | None = None) -> int:
             command = "python -m pagar_bench.experts.train_locomotion " + " ".join(
                 shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
             train(config, args.out, command=command, carry=args.carry)
+        elif args.command == "resume":
+            resume(args.carry, out=args.out, steps=args.steps)
         elif args.command == "snapshots":
             snapshots(args.out, episodes=args.episodes)
         else:

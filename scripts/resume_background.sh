@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Start again, on this machine (a new one included), the long jobs that go on across sessions:
+# every expert-training run carried in carry/ (one core each, `train_locomotion resume`) and the
+# issue-8 leaderboard sweep on the cores left (scripts/leaderboard_background.sh, at least one
+# worker). Both pick up from what is committed: the carries, and the published records.
+#
+#   bash scripts/resume_background.sh                 # then: tail -f runs/experts/*.log runs/leaderboard_minigrid.log
+#
+# A job already running is left alone. Stop them with
+#   pkill -f "train_locomotion resume"; pkill -f leaderboard_minigrid.sh; pkill -f "pagar-bench sweep"
+# and commit carry/ (its checkpoints) and leaderboards/ (the records that landed) before a session ends.
+source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
+cd "$ROOT"
+mkdir -p runs/experts
+cores=$(python -c "import os; print(len(os.sched_getaffinity(0)))")
+training=0
+for state in carry/*/checkpoint/state.json; do
+    [ -e "$state" ] || continue
+    run="$(basename "$(dirname "$(dirname "$state")")")"
+    training=$((training + 1))
+    # started by resume or by its train ... --carry command: a second one would train the same folder
+    if pgrep -f "train_locomotion (train|resume) .*carry/$run/?( |$)" >/dev/null; then
+        echo "[pagar-bench] carry/$run: already training"
+        continue
+    fi
+    nohup python -m pagar_bench.experts.train_locomotion resume "carry/$run" >> "runs/experts/$run.log" 2>&1 &
+    echo "[pagar-bench] carry/$run: training in the background (log runs/experts/$run.log)"
+done
+workers=$((cores - training))
+if [ "$workers" -lt 1 ]; then workers=1; fi
+if pgrep -f "leaderboard_minigrid.sh" >/dev/null; then
+    echo "[pagar-bench] the leaderboard sweep is already running"
+else
+    bash scripts/leaderboard_background.sh --workers "$workers"
+fi
