@@ -7,7 +7,7 @@
 #   bash scripts/resume_background.sh                 # then: tail -f runs/experts/*.log runs/leaderboard_minigrid.log
 #
 # A job already running is left alone. Stop them with
-#   pkill -f "train_locomotion resume"; pkill -f leaderboard_minigrid.sh; pkill -f "pagar-bench sweep"
+#   pkill -f "train_locomotion (train|resume)"; pkill -f leaderboard_minigrid.sh; pkill -f "pagar-bench sweep"
 # and commit carry/ (its checkpoints) and leaderboards/ (the records that landed) before a session ends.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
@@ -17,6 +17,10 @@ training=0
 for state in carry/*/checkpoint/state.json; do
     [ -e "$state" ] || continue
     run="$(basename "$(dirname "$(dirname "$state")")")"
+    if ! python -c 'import json, sys; s = json.load(open(sys.argv[1])); sys.exit(s["num_timesteps"] >= s["config"]["steps"])' "$state"; then
+        echo "[pagar-bench] carry/$run: at its --steps already (resume carry/$run --steps N to go further)"
+        continue
+    fi
     training=$((training + 1))
     # started by resume or by its train ... --carry command: a second one would train the same folder
     if pgrep -f "train_locomotion (train|resume) .*carry/$run/?( |$)" >/dev/null; then

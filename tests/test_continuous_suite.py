@@ -644,7 +644,7 @@ def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buff
     fresh = tmp_path / "fresh"
     stretch = [*common[:4], str(fresh), "--checkpoint-every", "30", *common[7:]]
     assert main([*stretch, "--steps", "480"]) == 0
-    assert "(step 420)" in capsys.readouterr().out and not list(carry.parent.glob(".ant.*.old"))
+    assert "(step 420)" in capsys.readouterr().out and {p.name for p in carry.parent.glob(".ant.*")} == {".ant.lock"}
     record = json.loads((fresh / "result.json").read_text())
     assert [e["step"] for e in record["evals"]][-3:] == [420, 450, 480]
     assert record["refills"][-2:] == [{"step": 420, "steps": 30}, {"step": 450, "steps": 20}]
@@ -666,6 +666,8 @@ def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buff
     assert record["command"].endswith(f" --carry {carry}") and "--algo-kwargs" in record["command"]
     assert main(["resume", str(tmp_path / "nothing")]) == 2
     assert "no carried run here" in capsys.readouterr().err
+    assert main(["resume", str(carry), "--out", str(resumed), "--steps", "540"]) == 2
+    assert "at step 540 already, 540 asked: nothing to train" in capsys.readouterr().err
     # one process at a time trains a run folder, and a carry
     import os
 

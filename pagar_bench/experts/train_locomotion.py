@@ -76,7 +76,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -523,20 +523,28 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
 
     One process at a time trains a run folder, and a carry: a second is refused (it would cut
     the first one's monitor file back to the checkpoint and overwrite its checkpoints)."""
-    from pagar_bench.files import exclusive_lock
     from pagar_bench.tasks import spec
 
     out = Path(out)
     config.task = spec(config.task).id  # "Hopper" and "PAGAR/Hopper-v0" are the same run
     config.task_name()  # refuses a non-locomotion task before anything is written
+    carry = None if carry is None else Path(carry)
+    with _training_locks(out, carry):
+        return _train(config, out, command, carry)
+
+
+@contextlib.contextmanager
+def _training_locks(out: Path, carry: Path | None) -> Iterator[None]:
+    """Hold the locks of the run folder ``out`` and of the carry (one process trains each)."""
+    from pagar_bench.files import exclusive_lock
+
     busy = "another process (pid {pid}) is training "
     with contextlib.ExitStack() as locks:
         locks.enter_context(exclusive_lock(out / ".train.lock", f"{busy}{out}: wait for it to end, or stop it"))
         if carry is not None:
-            carry = Path(carry)
             locks.enter_context(exclusive_lock(carry.parent / f".{carry.name}.lock",
                                                f"{busy}into the carry {carry}: wait for it to end, or stop it"))
-        return _train(config, out, command, carry)
+        yield
 
 
 def _train(config: LocomotionTrainConfig, out: Path, command: str | None, carry: Path | None) -> dict:
@@ -657,14 +665,20 @@ def resume(carry: str | Path, out: str | Path | None = None, steps: int | None =
     from pagar_bench.files import clean_interrupted_writes, load_json_limited
 
     carry = Path(carry)
-    clean_interrupted_writes(carry.parent, names=[carry.name])
-    if not (carry / CHECKPOINT / "state.json").is_file():
-        raise PagarBenchError(f"{carry}: no carried run here (train ... --carry {carry} writes one)")
-    config = _saved_config(carry, carry / CHECKPOINT, load_json_limited(carry / CHECKPOINT / "state.json"))
-    if steps is not None:
-        config = dataclasses.replace(config, steps=steps)  # checked by __post_init__
     out = Path("runs") / "experts" / carry.name if out is None else Path(out)
-    return train(config, out, command=f"{train_command(config, out)} --carry {shlex.quote(str(carry))}", carry=carry)
+    with _training_locks(out, carry):  # before anything of the carry is read or cleaned
+        clean_interrupted_writes(carry.parent, names=[carry.name])
+        if not (carry / CHECKPOINT / "state.json").is_file():
+            raise PagarBenchError(f"{carry}: no carried run here (train ... --carry {carry} writes one)")
+        state = load_json_limited(carry / CHECKPOINT / "state.json")
+        config = _saved_config(carry, carry / CHECKPOINT, state)
+        if steps is not None:
+            config = dataclasses.replace(config, steps=steps)  # checked by __post_init__
+        if config.steps <= int(state["num_timesteps"]):
+            raise PagarBenchError(f"{carry} holds its run at step {int(state['num_timesteps']):,} already, "
+                                  f"{config.steps:,} asked: nothing to train (--steps N to go further)")
+        command = f"{train_command(config, out)} --carry {shlex.quote(str(carry))}"
+        return _train(config, out, command, carry)
 
 
 def export(out: str | Path, install: bool = False, weights_dir: str | Path | None = None,
