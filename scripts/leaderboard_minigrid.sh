@@ -15,8 +15,9 @@ source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
 RESULTS="${PAGAR_BENCH_RESULTS:-runs}"
 OUT="${PAGAR_BENCH_LEADERBOARDS:-leaderboards}"
+case " $* " in *" --dry-run "*) dry=1 ;; *) dry=0 ;; esac
 publish() {
-    case " $* " in *" --dry-run "*) return 0 ;; esac
+    if [ "$dry" = 1 ]; then return 0; fi
     for suite in minigrid minigrid-transfer; do
         if [ -d "$RESULTS/$suite/runs" ]; then pagar-bench publish "$RESULTS/$suite" --out "$OUT"; fi
     done
@@ -25,7 +26,6 @@ publish() {
 # A new machine has no results folder, but the published records are committed: they are the
 # sweep's own records (publish copies them), so they seed it and are not run again. A record
 # already in the results folder is kept as it is.
-case " $* " in *" --dry-run "*) dry=1 ;; *) dry=0 ;; esac
 for suite in minigrid minigrid-transfer; do
     if [ -d "$OUT/runs/$suite" ]; then
         copied=0
@@ -51,9 +51,9 @@ done
 for seeds in 0-4 5-9; do
     for task in PAGAR/DoorKey-6x6-v0 PAGAR/SimpleCrossingS9N1-v0; do
         pagar-bench sweep --suite minigrid --tasks "$task" --seeds "$seeds" --results "$RESULTS/minigrid" "$@"
-        publish "$@"
+        publish
     done
     pagar-bench sweep --suite minigrid-transfer --seeds "$seeds" --results "$RESULTS/minigrid-transfer" "$@"
-    publish "$@"
+    publish
 done
 git -C "$(dirname "$OUT")" status --short "$OUT" README.md

@@ -636,7 +636,7 @@ def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buff
     # (its buffer: the 50 refilled at 300 and the 10 steps to 360)
     assert "from the carry" not in log and "at step 360 (replay buffer 60 transitions" in log
     assert json.loads((carry / "checkpoint" / "state.json").read_text())["num_timesteps"] == 420
-    # a save_carry killed between its two renames left only the previous carry, as .ant.*.old
+    # a _save_carry killed between its two renames left only the previous carry, as .ant.*.old
     carried = (carry / "checkpoint" / "state.json").read_bytes()
     carry.rename(carry.parent / ".ant.1234abcd.old")
     # a refill longer than the stretch to the next checkpoint (50 > 30) does not skip that

@@ -380,22 +380,21 @@ SNAPSHOTS = "snapshots.json"
 NOT_CARRIED = "not carried"
 
 
-def save_carry(out: Path, carry: Path) -> None:
+def _save_carry(out: Path, carry: Path) -> None:
     """Copy into ``carry`` what another machine needs to go on with the run in ``out``: the
     latest checkpoint's model (weights and optimiser states, a few MB) and state, the monitor
     file, the actor snapshots and ``snapshots.json``. Not the replay buffer (up to 1M
     transitions, hundreds of MB): a run restored from a carry refills it (:func:`train`).
-    ``carry`` is replaced as a whole, so a kill leaves the previous carry intact.
+    ``carry`` is replaced as a whole, so a kill leaves the previous carry (as ``.NAME.*.old``,
+    put back by :func:`_training_locks` at the next start).
 
     A carry is meant to be committed: a session's machine (and ``runs/``) can be gone at the
     next session, and an expert's 1M steps take longer than one session (Ant: ~3.6 h)."""
-    from pagar_bench.files import atomic_dir, clean_interrupted_writes
+    from pagar_bench.files import atomic_dir
 
     ckpt = _checkpoint_dir(out)
     if ckpt is None:
         raise PagarBenchError(f"{out}: no checkpoint to carry")
-    carry.parent.mkdir(parents=True, exist_ok=True)
-    clean_interrupted_writes(carry.parent, names=[carry.name])  # what a kill mid-save left
     with atomic_dir(carry) as tmp:
         (tmp / CHECKPOINT).mkdir()
         for name in ("model.zip", "state.json"):
@@ -407,13 +406,12 @@ def save_carry(out: Path, carry: Path) -> None:
             shutil.copy2(out / SNAPSHOTS, tmp / SNAPSHOTS)
 
 
-def _restore_carry(carry: Path, out: Path) -> None:
-    """Make ``out`` hold the run ``carry`` holds (replacing an older checkpoint of that run);
-    the checkpoint is written last, so a kill mid-way leaves the old one (or none) and the next
-    start restores again."""
-    from pagar_bench.files import atomic_dir, load_json_limited, write_json_atomic
+def _restore_carry(carry: Path, state: dict, out: Path) -> None:
+    """Make ``out`` hold the run ``carry`` holds, ``state`` its checkpoint's state.json
+    (replacing an older checkpoint of that run); the checkpoint is written last, so a kill
+    mid-way leaves the old one (or none) and the next start restores again."""
+    from pagar_bench.files import atomic_dir, write_json_atomic
 
-    state = load_json_limited(carry / CHECKPOINT / "state.json")
     shutil.copy2(carry / MONITOR, out / MONITOR)
     shutil.rmtree(out / ACTORS, ignore_errors=True)  # the carry's history is the run's now
     if (carry / ACTORS).is_dir():
@@ -513,7 +511,7 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
           carry: str | Path | None = None) -> dict:
     """Train (or resume) the expert of ``config.task`` into ``out``; the result record.
 
-    ``carry``: after each checkpoint, :func:`save_carry` copies the run there; when ``carry``
+    ``carry``: after each checkpoint, :func:`_save_carry` copies the run there; when ``carry``
     holds the run further on than ``out`` (a new machine: ``out`` has no checkpoint), the run
     goes on from the carry; one of another run is refused before anything is written. Its replay
     buffer was not carried: the first ``learning_starts`` steps after such a restore only
@@ -535,8 +533,10 @@ def train(config: LocomotionTrainConfig, out: str | Path, command: str | None = 
 
 @contextlib.contextmanager
 def _training_locks(out: Path, carry: Path | None) -> Iterator[None]:
-    """Hold the locks of the run folder ``out`` and of the carry (one process trains each)."""
-    from pagar_bench.files import exclusive_lock
+    """Hold the locks of the run folder ``out`` and of the carry (one process trains each);
+    with the carry's held, undo what a :func:`_save_carry` killed mid-write left beside it (a
+    kill between its two renames leaves the previous carry only as ``.NAME.*.old``)."""
+    from pagar_bench.files import clean_interrupted_writes, exclusive_lock
 
     busy = "another process (pid {pid}) is training "
     with contextlib.ExitStack() as locks:
@@ -544,6 +544,7 @@ def _training_locks(out: Path, carry: Path | None) -> Iterator[None]:
         if carry is not None:
             locks.enter_context(exclusive_lock(carry.parent / f".{carry.name}.lock",
                                                f"{busy}into the carry {carry}: wait for it to end, or stop it"))
+            clean_interrupted_writes(carry.parent, names=[carry.name])
         yield
 
 
@@ -551,13 +552,11 @@ def _train(config: LocomotionTrainConfig, out: Path, command: str | None, carry:
     """:func:`train`, its locks held."""
     import torch
 
-    from pagar_bench.files import clean_interrupted_writes, load_json_limited, write_json_atomic
+    from pagar_bench.files import load_json_limited, write_json_atomic
     from pagar_bench.provenance import git_commit
     from pagar_bench.tasks import train_seed
 
     torch.set_num_threads(1)
-    if carry is not None:  # a save_carry killed mid-swap left the previous carry as .NAME.*.old
-        clean_interrupted_writes(carry.parent, names=[carry.name])
     ckpt = _checkpoint_dir(out)
     state = None if ckpt is None else load_json_limited(ckpt / "state.json")
     if state is not None:
@@ -569,7 +568,7 @@ def _train(config: LocomotionTrainConfig, out: Path, command: str | None, carry:
         _check_same_run(carry, carry / CHECKPOINT, carried, config)  # before it is overwritten
         # another machine may have taken the run further than this one's own checkpoint
         if state is None or int(carried["num_timesteps"]) > int(state["num_timesteps"]):
-            _restore_carry(carry, out)
+            _restore_carry(carry, carried, out)
             ckpt = _checkpoint_dir(out)
             state = load_json_limited(ckpt / "state.json")
             _log(f"restored {out} from the carry in {carry} (step {int(state['num_timesteps']):,})")
@@ -624,7 +623,7 @@ def _train(config: LocomotionTrainConfig, out: Path, command: str | None, carry:
         wall = wall_before + time.perf_counter() - start
         _save_checkpoint(model, out, config, wall, evals, resumes, t_start, refills)
         if carry is not None:
-            save_carry(out, carry)
+            _save_carry(out, carry)
         _log(f"checkpoint at step {model.num_timesteps:,}: deterministic return {mean:.1f} "
              f"({config.eval_episodes} training-range seeds), {wall / 3600:.2f} h so far")
     final = _evaluate(model, config.task, _eval_seeds(config, config.final_eval_episodes), obs_dims)
@@ -662,12 +661,11 @@ def resume(carry: str | Path, out: str | Path | None = None, steps: int | None =
     in ``out`` (default ``runs/experts/<the carry's folder name>``), up to ``steps`` (default:
     the run's own ``--steps``): the same as its ``train ... --carry`` command, without having to
     know that command."""
-    from pagar_bench.files import clean_interrupted_writes, load_json_limited
+    from pagar_bench.files import load_json_limited
 
     carry = Path(carry)
     out = Path("runs") / "experts" / carry.name if out is None else Path(out)
-    with _training_locks(out, carry):  # before anything of the carry is read or cleaned
-        clean_interrupted_writes(carry.parent, names=[carry.name])
+    with _training_locks(out, carry):  # before anything of the carry is read
         if not (carry / CHECKPOINT / "state.json").is_file():
             raise PagarBenchError(f"{carry}: no carried run here (train ... --carry {carry} writes one)")
         state = load_json_limited(carry / CHECKPOINT / "state.json")
