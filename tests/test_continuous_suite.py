@@ -222,6 +222,9 @@ def test_train_resumes_from_its_checkpoint_and_exports_the_same_actions(tmp_path
     card = json.loads((weights / "hopper.json").read_text())
     assert card["training"]["frames"] == 180 and card["training"]["seed"] == 0
     assert card["training"]["finished"] and card["training"]["final_return"] == second["final_return"]
+    assert card["training"]["return"] == {"mean": second["final_return"], "episodes": 1,
+                                          "seeds": "training range, train_seed(seed, 99000 + i)"}
+    assert card["training"]["export_command"] == f"python -m pagar_bench.experts.train_locomotion export {out} --install"
 
     obs = np.random.default_rng(0).normal(size=(32, 11)).astype(np.float32)
     expected, _ = model.predict(obs, deterministic=True)
@@ -244,7 +247,11 @@ def test_train_resumes_from_its_checkpoint_and_exports_the_same_actions(tmp_path
     card = json.loads((tmp_path / "weights-60" / "hopper.json").read_text())
     assert earlier.name == "hopper.safetensors"
     assert card["training"]["frames"] == 60 and [e["step"] for e in card["training"]["evals"]] == [60]
-    assert not card["training"]["finished"]
+    assert not card["training"]["finished"] and card["training"]["final_return"] is None
+    # the snapshot's own return: its checkpoint's evaluation; and how it was installed
+    assert card["training"]["return"]["mean"] == second["evals"][0]["mean_return"]
+    assert card["training"]["return"]["episodes"] == second["evals"][0]["episodes"]
+    assert card["training"]["export_command"].endswith(f"export {out} --install --step 60")
     assert HopperExpert(env, weights_dir=tmp_path / "weights-60")(obs[0]).shape == (3,)
     with pytest.raises(PagarBenchError, match="no actor of step 90; it has steps 60, 120, 180"):
         export(out, step=90)
@@ -520,6 +527,14 @@ def test_swimmer_trains_with_ars_resumes_and_exports_its_clipped_linear_policy(t
     # the run's command (the resumed one, to 4000 steps; the snapshot lies on its way)
     assert card["training"]["command"] == snapshot["training"]["command"].replace("--steps 2000", "--steps 4000")
     assert card["training"]["frames"] == 2_000 and MLPActor.load(installed)
+    assert card["training"]["return"]["mean"] == second["evals"][0]["mean_return"]
+    # a snapshot card written before cards carried their return gets it from its evaluations
+    older = json.loads((out / "actors" / "swimmer-2000.json").read_text())
+    del older["training"]["return"]
+    (out / "actors" / "swimmer-2000.json").write_text(json.dumps(older))
+    export(out, weights_dir=tmp_path / "weights-older", install=True, step=2_000)
+    assert json.loads((tmp_path / "weights-older" / "swimmer.json").read_text())["training"]["return"] == \
+        card["training"]["return"]
     model = ARS.load(out / "checkpoint" / "model.zip", device="cpu")
     # large observations drive the linear head out of the box: the clip must match SB3's
     obs = np.random.default_rng(0).normal(scale=30.0, size=(64, 8)).astype(np.float32)

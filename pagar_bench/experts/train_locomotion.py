@@ -465,10 +465,42 @@ def _card(config: LocomotionTrainConfig, out: Path, frames: int, evals: list, wa
             **({"observation_dims": obs_dims} if obs_dims else {}),
             "hyperparameters": config.hyperparameters(),
             "final_return": (result or {}).get("final_return"),
+            "return": _weights_return(frames, evals, result),
             "evals": [e for e in evals if e["step"] <= frames],
             "wall_s": wall_s,
         },
     }
+
+
+EVAL_SEEDS = "training range, train_seed(seed, 99000 + i)"
+
+
+def _weights_return(frames: int, evals: list, result: dict | None) -> dict | None:
+    """The deterministic return of the weights a card goes with: the finished run's final
+    evaluation, else the checkpoint evaluation of step ``frames`` (a snapshot's); None if
+    there is neither."""
+    if result is not None:
+        return {"mean": result["final_return"], "episodes": result["final_return_episodes"], "seeds": EVAL_SEEDS}
+    at = [e for e in evals if e["step"] == frames]
+    return {"mean": at[-1]["mean_return"], "episodes": at[-1]["episodes"], "seeds": EVAL_SEEDS} if at else None
+
+
+def export_command(out: Path | str, step: int | None = None) -> str:
+    """The command that installs the actor of the run in ``out`` (of checkpoint ``step``)."""
+    return (f"python -m pagar_bench.experts.train_locomotion export {shlex.quote(str(out))} --install"
+            + ("" if step is None else f" --step {step}"))
+
+
+def installed_card(card: dict, config: LocomotionTrainConfig, out: Path | str, step: int | None) -> dict:
+    """``card`` as it is shipped: the run's training command rebuilt from its saved config (older
+    snapshot cards left flags out), the command that exported it, and the weights' own return
+    (cards written before that field get it from their evaluations)."""
+    training = dict(card["training"])
+    training["command"] = train_command(config, Path(out))
+    training["export_command"] = export_command(out, step)
+    if training.get("return") is None:
+        training["return"] = _weights_return(training["frames"], training.get("evals", []), None)
+    return {**card, "training": training}
 
 
 def _export_card(model: Any, path: Path, card: dict, config: LocomotionTrainConfig) -> Path:
@@ -642,7 +674,7 @@ def _train(config: LocomotionTrainConfig, out: Path, command: str | None, carry:
         "observation_dims": obs_dims,
         "final_return": final,
         "final_return_episodes": config.final_eval_episodes,
-        "final_return_seeds": "training range, train_seed(seed, 99000 + i)",
+        "final_return_seeds": EVAL_SEEDS,
         "evals": evals,
         "refills": refills,
         "wall_s": round(wall, 1),
@@ -720,10 +752,8 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
         dest.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(path, dest / f"{name}.safetensors")
         if step is None:
-            shutil.copyfile(path.with_suffix(".json"), dest / f"{name}.json")
-        else:  # a snapshot's card: its command rebuilt from the run's saved config (older cards left flags out)
-            card["training"]["command"] = train_command(config, out)
-            write_json_atomic(dest / f"{name}.json", card)
+            card = load_json_limited(path.with_suffix(".json"))
+        write_json_atomic(dest / f"{name}.json", installed_card(card, config, out, step))
         path = dest / f"{name}.safetensors"
     return path
 
@@ -767,7 +797,7 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
         pass  # none yet (or unreadable): every snapshot is played
 
     def save(rows: list[dict]) -> None:
-        write_json_atomic(path, {"task": config.task, "seeds": "training range, train_seed(seed, 99000 + i)",
+        write_json_atomic(path, {"task": config.task, "seeds": EVAL_SEEDS,
                                  "rows": rows})
 
     rows: list[dict] = []
