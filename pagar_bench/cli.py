@@ -357,7 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/demo", help="where the run goes (default runs/demo)")
     p.set_defaults(func=_cmd_demo)
 
-    from pagar_bench.stats import DEFAULT_REPS
+    from pagar_bench.stats import DEFAULT_REPS, IMPROVEMENT_REPS
     from pagar_bench.sweep import BACKENDS
     from pagar_bench.tasks.suites import SUITES
 
@@ -396,7 +396,9 @@ def build_parser() -> argparse.ArgumentParser:
                            "with stratified-bootstrap 95%% CIs, optimality gap, probability of improvement, "
                            "acceptable runs, per board (suite x demonstrations).")
         p.add_argument("results", help="a results folder (with runs/) or a folder of run JSON files")
-        p.add_argument("--reps", type=int, default=DEFAULT_REPS, help=f"bootstrap resamples (default {DEFAULT_REPS})")
+        p.add_argument("--reps", type=int, default=None,
+                       help=f"bootstrap resamples of every interval (default {DEFAULT_REPS:,}, "
+                            f"{IMPROVEMENT_REPS:,} for P(X > Y))")
         p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
         p.set_defaults(func=func)
         if name == "stats":
@@ -410,7 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results", help="RESULTS.json: one run record or a list of them")
     p.add_argument("--into", default="leaderboards", help="leaderboard folder (default leaderboards)")
     p.add_argument("--publish", action="store_true", help="regenerate the leaderboards afterwards")
-    p.add_argument("--reps", type=int, default=DEFAULT_REPS, help="bootstrap resamples when publishing")
+    p.add_argument("--reps", type=int, default=None, help="bootstrap resamples when publishing (default: publish's)")
     p.set_defaults(func=_cmd_submit)
     return parser
 

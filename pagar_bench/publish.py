@@ -377,8 +377,19 @@ def draw_plots(board: dict[str, Any], out: Path) -> None:
 
 # -------------------------------------------------------------------------------- Markdown
 
+def _in_suite_grid(record: dict[str, Any]) -> bool:
+    """Whether ``record`` is a cell of its suite's default grid (task, algorithm, demonstration
+    count and quality, seed): what the suite's "N of the M runs" counts."""
+    from pagar_bench.tasks.suites import SUITES
+
+    s = SUITES.get(stats.record_suite(record))
+    return s is not None and record["task"] in s.tasks and record["algo"] in s.algos and \
+        record["demos"]["episodes"] in s.demos and record["demos"]["quality"] == "optimal" and record["seed"] in s.seeds
+
+
 def suite_progress(suite: str, published: int) -> str:
-    """How much of a suite's default grid the published runs are ("" for custom runs)."""
+    """How much of a suite's default grid the published runs are ("" for custom runs);
+    ``published``: how many cells of that grid have a published run."""
     from pagar_bench.tasks.suites import SUITES
 
     if suite not in SUITES:
@@ -526,7 +537,7 @@ def _board_html(board: dict[str, Any]) -> str:
     parts = [f'<section id="{_e(slug)}">', f"<h2>{_e(board['title'])}</h2>",
              f"<p>Tasks: {_e(', '.join(stats.short_task(t) for t in board['tasks']))}. Ranked by IQM of the final "
              f"held-out success rate over runs and tasks, 95% stratified-bootstrap intervals "
-             f"({board['reps']:,} resamples, seed {board['seed']}); acceptable runs with a Wilson interval.</p>",
+             f"({board['reps']:,} resamples, {board.get('improvement_reps', board['reps']):,} for P(X > Y); seed {board['seed']}); acceptable runs with a Wilson interval.</p>",
              _html_table(stats.LEADERBOARD_COLUMNS, stats.leaderboard_rows(board), numeric=(0, 2, 3, 4, 5, 6, 7, 8, 9),
                          values=values, table_id=f"leaderboard-{slug}", algo_columns=(1,))]
     if board["unranked"]:
@@ -598,7 +609,7 @@ def _write_text(path: Path, text: str) -> None:
         tmp.write_bytes(text.encode("utf-8"))
 
 
-def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboards", *, reps: int = stats.DEFAULT_REPS,
+def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboards", *, reps: int | None = None,
             seed: int = 0, warn: Any = None) -> dict[str, Any]:
     """Copy the valid records of ``results`` into ``out/runs/<suite>`` and regenerate ``out`` from
     ``out/runs`` (see the module doc). Returns the ``leaderboard.json`` data."""
@@ -626,7 +637,7 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboards",
     for board in boards:
         draw_plots(board, out)
         generated += [rel for rel, _ in board_plots(board)]
-    published = collections.Counter(stats.record_suite(r) for r in records)
+    published = collections.Counter(stats.record_suite(r) for r in records if _in_suite_grid(r))
     for suite in dict.fromkeys(b["suite"] for b in boards):
         emit(f"{suite}.md", suite_markdown(suite, [b for b in boards if b["suite"] == suite], published[suite]))
     emit("README.md", index_markdown(boards, len(records), published))

@@ -109,13 +109,23 @@ def validate_run(record: Any, what: str = "run record") -> dict[str, Any]:
             raise bad("run.demo_task", str(e)) from None
     if record["protagonist_frames"] > record["frames"]:
         raise bad("protagonist_frames", "more than frames (every policy's frames count in frames)")
-    previous = -1
+    previous, previous_protagonist = -1, -1
     for i, point in enumerate(record["curve"]):
         if point["frames"] < previous:
             raise bad(f"curve[{i}].frames", "frames go down along the curve")
+        if point["protagonist_frames"] < previous_protagonist:
+            raise bad(f"curve[{i}].protagonist_frames", "protagonist frames go down along the curve")
         if point["protagonist_frames"] > point["frames"] or point["frames"] > record["frames"]:
             raise bad(f"curve[{i}]", "frames out of order (protagonist <= point <= the run's frames)")
-        previous = point["frames"]
+        previous, previous_protagonist = point["frames"], point["protagonist_frames"]
+    # the statistics read the curve at fractions of the budget and at the protagonist frames
+    # both sides reached: it must span the run, from the untrained policy to the last frame
+    curve = record["curve"]
+    if curve and (curve[0]["frames"] != 0 or curve[-1]["frames"] != record["frames"]
+                  or curve[-1]["protagonist_frames"] != record["protagonist_frames"]):
+        raise bad("curve", f"must run from frame 0 to the run's {record['frames']:,} frames "
+                           f"({record['protagonist_frames']:,} protagonist frames); it runs from "
+                           f"{curve[0]['frames']:,} to {curve[-1]['frames']:,} ({curve[-1]['protagonist_frames']:,})")
     final = record["final"]
     if final["threshold"] != task.acceptance:
         raise bad("final.threshold", f"{final['threshold']} is not the task's acceptance threshold {task.acceptance}")

@@ -31,9 +31,15 @@ Decisions:
   does not change when another algorithm is added. Same records, same ``reps`` and seed:
   the same numbers, so the published files are byte-for-byte reproducible.
 - **Probability of improvement** ``P(X > Y)`` (X the candidate, rliable's argument order)
-  is bootstrapped once per unordered pair; ``P(Y > X) = 1 - P(X > Y)`` holds exactly for
-  rliable's Mann-Whitney estimate on every resample (ties count one half), so the reverse
-  interval is the mirror image.
+  is bootstrapped once per unordered pair in the matrix; ``P(Y > X) = 1 - P(X > Y)`` holds
+  exactly for rliable's Mann-Whitney estimate on every resample (ties count one half), so
+  the reverse interval is the mirror image. A claim is bootstrapped candidate first. Both
+  take ``IMPROVEMENT_REPS`` (50,000) resamples, rliable's own default for
+  ``get_interval_estimates``: with 5 runs a side the statistic takes few values, and 2000
+  resamples put a CI end on either side of 0.5 depending on the seed (a DoorKey-6x6 verdict
+  did). :func:`improvement_interval` draws rliable's resamples and computes them all at once.
+- **Boards do not share resamples**: each board's bootstraps are seeded from the seed and
+  the board (suite, demonstrations), each task's interval from the task's name.
 - **Sample efficiency.** Curves are checkpointed at frames that differ by task (budgets
   differ) and slightly by algorithm (rollout sizes); each run's curve is interpolated at
   fixed fractions of its own budget, then IQM'd across runs and tasks at each fraction.
@@ -46,7 +52,8 @@ Decisions:
   partition and mean; the same Mann-Whitney U, counted pairwise, which is exact in
   floating point for halves), so they give the same bits; the tests check them, and the
   intervals, against rliable's functions called directly.
-- ``reps`` is configurable (default 2000, rliable's default for profiles); tests use less.
+- ``reps`` is configurable (default: 2000, rliable's default for profiles, and
+  ``IMPROVEMENT_REPS`` for P(X > Y); a number given is used for every bootstrap); tests use less.
 """
 
 from __future__ import annotations
@@ -58,7 +65,13 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from pagar_bench.errors import PagarBenchError
+
 DEFAULT_REPS = 2000
+# P(X > Y)'s resamples (rliable's get_interval_estimates default): with 5 runs a side its
+# bootstrap distribution has few values, and a verdict's CI end can sit on one that 2000
+# resamples put on either side of 2.5% (a verdict that changed with the bootstrap seed)
+IMPROVEMENT_REPS = 50_000
 CURVE_FRACTIONS = tuple(round(i / 10, 1) for i in range(11))
 PROFILE_TAUS = tuple(round(i / 50, 2) for i in range(51))
 AGGREGATE_METRICS = ("iqm", "mean", "optimality_gap")
@@ -131,9 +144,11 @@ def aggregates(scores: Mapping[str, np.ndarray], *, reps: int = DEFAULT_REPS, se
     return out
 
 
-def task_means(scores: Mapping[str, np.ndarray], *, reps: int = DEFAULT_REPS, seed: int = 0
-               ) -> dict[str, list[tuple[float, float, float]]]:
-    """Per task: the mean over runs with its bootstrap 95% interval, ``{algo: [per task]}``."""
+def task_means(scores: Mapping[str, np.ndarray], *, reps: int = DEFAULT_REPS, seed: int = 0,
+               tasks: Sequence[str] | None = None) -> dict[str, list[tuple[float, float, float]]]:
+    """Per task: the mean over runs with its bootstrap 95% interval, ``{algo: [per task]}``;
+    ``tasks`` names the columns (seeding each task's interval by its name, so that it does not
+    move when the board ranks over other tasks), else they are seeded by their index."""
     from rliable import metrics
 
     out = {}
@@ -141,22 +156,55 @@ def task_means(scores: Mapping[str, np.ndarray], *, reps: int = DEFAULT_REPS, se
         s = np.asarray(scores[algo], dtype=float)
         rows = []
         for t in range(s.shape[1]):
-            point, ci = _interval(metrics.aggregate_mean, s[:, [t]], reps, seed_for(seed, "task", str(t), algo))
+            name = str(t) if tasks is None else tasks[t]
+            point, ci = _interval(metrics.aggregate_mean, s[:, [t]], reps, seed_for(seed, "task", name, algo))
             rows.append((float(point[0]), float(ci[0, 0]), float(ci[1, 0])))
         out[algo] = rows
     return out
 
 
-def improvement(scores: Mapping[str, np.ndarray], *, reps: int = DEFAULT_REPS, seed: int = 0
+def improvement_interval(scores_x: np.ndarray, scores_y: np.ndarray, reps: int, seed: int
+                         ) -> tuple[float, float, float]:
+    """P(X > Y) and its 95% interval: what ``rliable.library.get_interval_estimates`` returns
+    for :func:`probability_of_improvement` on ``(scores_x, scores_y)``, seeded (the same
+    resamples, drawn the same way from numpy's global RNG: each side's runs with replacement,
+    task by task, x before y; the same percentile interval), computed for all resamples at
+    once: each resample's U is its run counts against the pairwise win matrix (exact in
+    floating point: integers and halves), so ``reps`` in the tens of thousands take a second
+    where rliable's per-resample calls take minutes. The tests check the bits against rliable."""
+    x = np.asarray(scores_x, dtype=float)
+    y = np.asarray(scores_y, dtype=float)
+    (n_x, tasks), n_y = x.shape, y.shape[0]
+    with seeded(seed):
+        if n_x == n_y:  # one range: one call draws what rliable's x-then-y calls draw, in order
+            drawn = np.random.randint(0, n_x, size=(reps, 2, n_x, tasks))
+            ix, iy = drawn[:, 0], drawn[:, 1]
+        else:
+            ix, iy = np.empty((reps, n_x, tasks), dtype=int), np.empty((reps, n_y, tasks), dtype=int)
+            for r in range(reps):
+                ix[r] = np.random.randint(0, n_x, size=(n_x, tasks))
+                iy[r] = np.random.randint(0, n_y, size=(n_y, tasks))
+
+    def counts(idx: np.ndarray, n: int) -> np.ndarray:  # [rep, task, run]: times each run was drawn
+        flat = idx + n * (np.arange(tasks)[None, None, :] + tasks * np.arange(reps)[:, None, None])
+        return np.bincount(flat.ravel(), minlength=reps * tasks * n).reshape(reps, tasks, n).astype(float)
+
+    wins = (x.T[:, :, None] > y.T[:, None, :]) + 0.5 * (x.T[:, :, None] == y.T[:, None, :])  # [task, x run, y run]
+    u = np.einsum("rti,tij,rtj->rt", counts(ix, n_x), wins, counts(iy, n_y))
+    resampled = np.mean(u / (n_x * n_y), axis=1)
+    alpha = (1.0 - 0.95) / 2  # arch's percentile interval, as rliable asks for it
+    low, high = np.percentile(resampled, [100 * alpha, 100 * (1.0 - alpha)])
+    return probability_of_improvement(x, y), float(low), float(high)
+
+
+def improvement(scores: Mapping[str, np.ndarray], *, reps: int = IMPROVEMENT_REPS, seed: int = 0
                 ) -> dict[tuple[str, str], tuple[float, float, float]]:
     """``{(x, y): (P(X > Y), ci_low, ci_high)}`` for every ordered pair of algorithms."""
     algos = sorted(scores)
     out = {}
     for i, x in enumerate(algos):
         for y in algos[i + 1:]:
-            pair = [np.asarray(scores[x], dtype=float), np.asarray(scores[y], dtype=float)]
-            point, ci = _interval(probability_of_improvement, pair, reps, seed_for(seed, "improvement", x, y))
-            p, lo, hi = float(point[0]), float(ci[0, 0]), float(ci[1, 0])
+            p, lo, hi = improvement_interval(scores[x], scores[y], reps, seed_for(seed, "improvement", x, y))
             out[(x, y)] = (p, lo, hi)
             out[(y, x)] = (1.0 - p, 1.0 - hi, 1.0 - lo)
     return out
@@ -281,8 +329,8 @@ def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any
 
     def p_improvement(score: Callable[[dict[str, Any], str], float], name: str) -> tuple[float, float, float]:
         """P(candidate > baseline) of ``score(run, task)``, a [run, task] matrix a side."""
-        scores = {a: np.array([[score(r, t) for r in chosen[a][t]] for t in tasks]).T for a in pair}
-        return improvement(scores, reps=reps, seed=seed_for(seed, name, ",".join(tasks)))[pair]
+        cand, base = (np.array([[score(r, t) for r in chosen[a][t]] for t in tasks], dtype=float).T for a in pair)
+        return improvement_interval(cand, base, reps, seed_for(seed, name, ",".join(tasks)))
 
     final = p_improvement(lambda r, t: r["final"]["success_rate"], "claim-final")
     area = p_improvement(lambda r, t: float(np.mean(curve_at_fractions(r))), "claim-area")
@@ -308,8 +356,8 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
     (the paper's x-axis). A reading is supported when the CI's lower end is above 0.5,
     contradicted when its upper end is below, inconclusive otherwise; a row gets no verdict
     before both algorithms have ``MIN_CLAIM_RUNS`` runs (the least seed count a cell of the
-    grid may have) on each of its tasks. A claim neither side of which has run says so in
-    one row."""
+    grid may have) on each of its tasks. The claim's tasks that both sides have not run yet
+    get one "not run yet" row naming what is missing."""
     from pagar_bench.tasks.suites import SUITES
 
     if suite not in SUITES:
@@ -318,15 +366,16 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
     for claim in SUITES[suite].claims:
         pair = (claim.candidate, claim.baseline)
         ran = [t for t in claim.tasks if all(by_algo.get(a, {}).get(t) for a in pair)]
-        if not ran:
-            missing = [a for a in pair if not any(by_algo.get(a, {}).get(t) for t in claim.tasks)] or \
-                [f"{a} on {short_task(t)}" for a in pair for t in claim.tasks if not by_algo.get(a, {}).get(t)]
+        unrun = [t for t in claim.tasks if t not in ran]
+        missing = [f"{a} on {short_task(t)}" for t in unrun for a in pair if not by_algo.get(a, {}).get(t)]
+        if not ran:  # an algorithm with no run at all is named alone
+            missing = [a for a in pair if not any(by_algo.get(a, {}).get(t) for t in claim.tasks)] or missing
+        out += [_claim_row(claim, by_algo, [t], reps=reps, seed=seed) for t in ran]
+        if len(claim.tasks) > 1 and not unrun:
+            out.append(_claim_row(claim, by_algo, ran, reps=reps, seed=seed))
+        if unrun:  # the claim's tasks without runs of both sides: said, not silently dropped
             out.append({**_claim_head(claim), "on": [], "final": None, "area": None, "runs": None,
                         "verdict": "not run yet", "missing": missing})
-            continue
-        out += [_claim_row(claim, by_algo, [t], reps=reps, seed=seed) for t in ran]
-        if len(claim.tasks) > 1 and len(ran) == len(claim.tasks):
-            out.append(_claim_row(claim, by_algo, ran, reps=reps, seed=seed))
     return out
 
 
@@ -371,12 +420,19 @@ def partial_tasks_text(board: dict[str, Any]) -> str:
             f"{what}; their runs are in the per-task table.")
 
 
-def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], *, reps: int = DEFAULT_REPS,
+def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], *, reps: int | None = None,
                   seed: int = 0) -> dict[str, Any]:
-    """Everything one leaderboard shows, as plain JSON-able data (see the module doc)."""
+    """Everything one leaderboard shows, as plain JSON-able data (see the module doc).
+    ``reps``: the resamples of every bootstrap; None: ``DEFAULT_REPS``, and ``IMPROVEMENT_REPS``
+    for P(X > Y) (the matrix and the claims)."""
     from pagar_bench.tasks.references import normalised_return
 
+    if reps is not None and (isinstance(reps, bool) or not isinstance(reps, int) or reps < 1):
+        raise PagarBenchError(f"reps must be a positive integer (bootstrap resamples), got {reps!r}")
+    reps, improvement_reps = (DEFAULT_REPS, IMPROVEMENT_REPS) if reps is None else (reps, reps)
+
     suite, n_demos, quality = key
+    board_seed = seed_for(seed, "board", suite, str(n_demos), quality)  # boards do not share resamples
     tasks = sorted({r["task"] for r in records})
     by_algo: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for r in records:
@@ -402,9 +458,9 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     normalised = {a: matrix(a, lambda r: np.nan if (v := normalised_return(r["task"], r["final"]["mean_return"]))
                             is None else v) for a in used}
     have_norm = all(not np.isnan(m).any() for m in normalised.values())
-    agg = aggregates(success, reps=reps, seed=seed)
-    agg_norm = aggregates(normalised, reps=reps, seed=seed, label="normalised") if have_norm else {}
-    per_task_success = task_means(success, reps=reps, seed=seed)
+    agg = aggregates(success, reps=reps, seed=board_seed)
+    agg_norm = aggregates(normalised, reps=reps, seed=board_seed, label="normalised") if have_norm else {}
+    per_task_success = task_means(success, reps=reps, seed=board_seed, tasks=tasks)
     entries = []
     for algo in used:
         runs = [r for t in tasks for r in used[algo][t]]
@@ -414,7 +470,8 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
             "algo": algo,
             "runs_per_task": len(used[algo][tasks[0]]),
             "runs": len(runs),
-            "left_out": sum(len(v) for v in by_algo[algo].values()) - len(runs),
+            "left_out": sum(len(by_algo[algo][t]) for t in tasks) - len(runs),  # seeds beyond the rectangle
+            "unranked_task_runs": sum(len(by_algo[algo].get(t, [])) for t in partial),
             "seeds": _seed_list(r["seed"] for r in runs),
             "acceptable": accepted,
             "acceptance": _triple((accepted / len(runs), lo, hi)),
@@ -425,9 +482,14 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
                                    max(r["protagonist_frames"] for r in runs)],
             "wall_time_s": round(float(np.median([r.get("wall_time_s", 0.0) for r in runs])), 1),
         })
-    entries.sort(key=lambda e: (-e["iqm"][0], -e["mean"][0], -e["acceptance"][0], e["algo"]))
-    for rank, e in enumerate(entries, 1):
-        e["rank"] = rank
+    def standing(e: dict[str, Any]) -> tuple[float, float, float]:
+        return (-e["iqm"][0], -e["mean"][0], -e["acceptance"][0])
+
+    entries.sort(key=lambda e: (*standing(e), e["algo"]))
+    for i, e in enumerate(entries):  # equal on all three: the same rank (listed by name), as in "1, 1, 3"
+        e["rank"] = entries[i - 1]["rank"] if i and standing(e) == standing(entries[i - 1]) else i + 1
+    for e in entries:
+        e["tied"] = sum(o["rank"] == e["rank"] for o in entries) > 1
     per_task = []
     for t_i, task in enumerate(tasks):
         for algo in sorted(used):
@@ -436,16 +498,16 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     for task in partial:  # not ranked yet: each algorithm's runs of it, in the per-task table
         ran = {a: sorted(by_algo[a][task], key=lambda r: r["seed"]) for a in sorted(by_algo) if task in by_algo[a]}
         means = task_means({a: np.array([[r["final"]["success_rate"]] for r in rs]) for a, rs in ran.items()},
-                           reps=reps, seed=seed_for(seed, "partial task", task))
+                           reps=reps, seed=seed_for(board_seed, "partial task", task))
         for algo, runs in ran.items():
             per_task.append(_per_task_row(task, algo, runs, means[algo][0]))
         partial_tasks.append({"task": task, "runs": {a: len(rs) for a, rs in ran.items()}})
-    pairs = improvement(success, reps=reps, seed=seed) if len(used) > 1 else {}
-    claims = check_claims(suite, by_algo, reps=reps, seed=seed)
-    prof = profiles(success, reps=reps, seed=seed)
+    pairs = improvement(success, reps=improvement_reps, seed=board_seed) if len(used) > 1 else {}
+    claims = check_claims(suite, by_algo, reps=improvement_reps, seed=board_seed)
+    prof = profiles(success, reps=reps, seed=board_seed)
     curves = {a: np.stack([np.stack([curve_at_fractions(r) for r in used[a][t]]) for t in tasks], axis=1)
               for a in used}  # [run, task, checkpoint]
-    eff = sample_efficiency(curves, reps=reps, seed=seed)
+    eff = sample_efficiency(curves, reps=reps, seed=board_seed)
     budgets = sorted({r["run"]["frames"] for a in used for t in tasks for r in used[a][t]})
     prot_x = {a: [round(float(v), 1) for v in np.mean(
         [curve_at_fractions(r, "protagonist_frames") for t in tasks for r in used[a][t]], axis=0)] for a in used}
@@ -454,7 +516,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
         "title": f"{suite}, {n_demos} demonstration{'s' if n_demos != 1 else ''}"
                  + ("" if quality == "optimal" else f" ({quality})"),
         "tasks": tasks,
-        "reps": reps, "seed": seed,
+        "reps": reps, "improvement_reps": improvement_reps, "seed": seed,
         "entries": entries,
         "unranked": unranked,
         "partial_tasks": partial_tasks,
@@ -471,7 +533,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     }
 
 
-def analyse(records: Sequence[dict[str, Any]], *, reps: int = DEFAULT_REPS, seed: int = 0) -> list[dict[str, Any]]:
+def analyse(records: Sequence[dict[str, Any]], *, reps: int | None = None, seed: int = 0) -> list[dict[str, Any]]:
     """Every leaderboard the records make, ordered by suite (in ``SUITES`` order, custom last) and setting."""
     from pagar_bench.tasks.suites import SUITES
 
@@ -516,8 +578,8 @@ def leaderboard_rows(board: dict[str, Any]) -> list[list[str]]:
     """The leaderboard's cells as (unescaped) text, one list per ranked algorithm."""
     rows = []
     for e in board["entries"]:
-        left = f" ({e['left_out']} left out)" if e["left_out"] else ""
-        rows.append([str(e["rank"]), e["algo"],
+        left = f" ({e['left_out']} more left out)" if e["left_out"] else ""
+        rows.append([f"{e['rank']}=" if e.get("tied") else str(e["rank"]), e["algo"],
                      f"{e['acceptable']}/{e['runs']} = {e['acceptance'][0]:.2f} "
                      f"[{e['acceptance'][1]:.2f}, {e['acceptance'][2]:.2f}]",
                      fmt_interval(e["iqm"]), fmt_interval(e["mean"]), fmt_interval(e["optimality_gap"]),
@@ -551,10 +613,11 @@ CLAIM_COLUMNS = ("demos", "candidate > baseline", "on", "runs per task", "P(cand
 CLAIMS_EXPLAINED = (
     "Each claim is checked by the probability that a run of the candidate beats a run of its baseline (rliable's "
     "P(X > Y), candidate first, 95% stratified-bootstrap CI) over the tasks the claim is about, on the final held-out "
-    "success rate and on the area under the success curve (the curve's mean over its checkpoints: higher when "
-    "success comes sooner), both at an equal budget of env frames (PAGAR's two policies counted, so its protagonist "
+    "success rate and on the area under the success curve (its mean at 0%, 10%, ..., 100% of the budget, "
+    "interpolated between checkpoints: higher when success comes sooner), both at an equal budget of env frames (PAGAR's two policies counted, so its protagonist "
     "has had half its baseline's interactions); and, as the paper's plots count, at equal protagonist frames: both "
-    "sides' learning-curve success (30 held-out episodes a checkpoint, interpolated) at the most protagonist frames "
+    "sides' learning-curve success (30 held-out episodes a checkpoint, 100 at the last; interpolated) at the most "
+    "protagonist frames "
     "both reached, i.e. the baseline halfway through its run. One row per task of the claim (each of the paper's "
     "plots is one instance of it) and, once every task has runs, one over all of them. Supported: the CI lies above 0.5; contradicted: below; inconclusive: it straddles "
     f"0.5. No verdict before {MIN_CLAIM_RUNS} runs per task on each side. The comparisons are not corrected for "
@@ -609,7 +672,7 @@ def board_markdown(board: dict[str, Any], heading: str = "###") -> str:
     tasks = ", ".join(short_task(t) for t in board["tasks"])
     parts = [f"{heading} {md_escape(board['title'])}", "",
              f"Tasks: {md_escape(tasks)}. Ranked by IQM of the final held-out success rate over runs and tasks; "
-             f"95% stratified-bootstrap intervals ({board['reps']:,} resamples, seed {board['seed']}). "
+             f"95% stratified-bootstrap intervals ({board['reps']:,} resamples, {board.get('improvement_reps', board['reps']):,} for P(X > Y); seed {board['seed']}). "
              "Acceptable runs: final policy in the task's acceptable set (success rate at least the task's "
              "threshold), with a Wilson interval.", "",
              markdown_table(LEADERBOARD_COLUMNS, leaderboard_rows(board))]

@@ -181,6 +181,11 @@ BAD_SUBMISSIONS = [
     (lambda r: r.update(schema="pagar-bench-run/2"), "schema: 'pagar-bench-run/1' was expected"),
     (lambda r: r["run"].update(seed=3), "run.seed: 3 disagrees with 0 at the top level"),
     (lambda r: r["run"].update(demo_task="Nowhere"), "run.demo_task: unknown task 'Nowhere'"),
+    # the statistics read curves at fractions of the budget and at equal protagonist frames
+    (lambda r: r.update(curve=r["curve"][1:]), "curve: must run from frame 0 to the run's 300,000 frames"),
+    (lambda r: r.update(curve=r["curve"][:-1]), "curve: must run from frame 0 to the run's 300,000 frames"),
+    (lambda r: r["curve"][2].update(protagonist_frames=100_000) or r.update(protagonist_frames=100_000),
+     "curve[2].protagonist_frames: protagonist frames go down along the curve"),
 ]
 
 
@@ -236,3 +241,17 @@ def test_cli_stats_prints_the_tables_and_json(tmp_path, capsys):
     (results / "runs" / "junk.json").write_text("{")
     assert main(["stats", str(results), "--reps", str(REPS)]) == 0
     assert "skipped" in capsys.readouterr().err
+
+
+def test_a_suite_counts_the_cells_of_its_grid_only():
+    """"N of the M runs of the suite's grid": runs of the suite's board that are not cells of its
+    grid (another seed, algorithm or demonstration count) are published, not counted."""
+    from pagar_bench.publish import _in_suite_grid, suite_progress
+
+    assert _in_suite_grid(make_record("PAGAR/DoorKey-6x6-v0", "gail", 2, frames=300_000))  # minigrid-small
+    assert not _in_suite_grid(make_record("PAGAR/DoorKey-6x6-v0", "gail", 12, frames=300_000))  # seeds 0-2
+    assert not _in_suite_grid(make_record("PAGAR/DoorKey-6x6-v0", "vail", 0, frames=300_000))  # gail, pagar-gail
+    assert not _in_suite_grid(make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=300_000, demos=1))
+    assert not _in_suite_grid(make_record("PAGAR/DoorKey-5x5-v0", "gail", 0, frames=1000))  # custom
+    assert suite_progress("minigrid-small", 12).endswith("; complete.")
+    assert "; partial" in suite_progress("minigrid-small", 11)

@@ -125,7 +125,7 @@ def test_uneven_seed_counts_use_the_lowest_seeds_on_every_task_and_say_how_many_
                                                    and r["task"] == "PAGAR/DoorKey-6x6-v0")]
     gail = next(e for e in stats.analyse(records, reps=REPS)[0]["entries"] if e["algo"] == "gail")
     assert (gail["runs_per_task"], gail["runs"], gail["left_out"], gail["seeds"]) == (3, 6, 1, "0-2")
-    assert "(1 left out)" in stats.leaderboard_rows({"entries": [gail]})[0][-1]
+    assert "(1 more left out)" in stats.leaderboard_rows({"entries": [gail]})[0][-1]
 
 
 def test_a_task_with_fewer_runs_so_far_waits_beside_the_ranking_until_it_holds_as_much():
@@ -140,6 +140,8 @@ def test_a_task_with_fewer_runs_so_far_waits_beside_the_ranking_until_it_holds_a
     early = board(1)
     assert early["tasks"] == ["PAGAR/DoorKey-6x6-v0"] and early["unranked"] == []
     assert [e["runs_per_task"] for e in early["entries"]] == [4, 4]
+    # the S9N1 runs are not "left out" of the ranking's rectangle: they wait beside it
+    assert [(e["left_out"], e["unranked_task_runs"]) for e in early["entries"]] == [(0, 1), (0, 1)]
     assert early["partial_tasks"] == [{"task": s9n1, "runs": {"gail": 1, "pagar-gail": 1}}]
     assert {(r["task"], r["algo"], r["runs"]) for r in early["per_task"]} >= {(s9n1, "gail", 1), (s9n1, "pagar-gail", 1)}
     text = stats.board_markdown(early)
@@ -211,14 +213,68 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
 
 def test_a_claim_is_checked_on_its_own_tasks_only():
     """The minigrid claim is about DoorKey-6x6 and S9N1: with runs on DoorKey-6x6 alone it
-    shows the numbers there and no verdict; a run on a task outside the claim changes nothing."""
+    shows the numbers and the verdict there, and a row saying S9N1 has not run (no row over
+    all the claim's tasks before it has); a run on a task outside the claim changes nothing."""
     one = _claim_board(range(5), [0.9, 0.95, 1.0, 0.85, 0.9], [0.3, 0.4, 0.2, 0.5, 0.35],
                        tasks=(("PAGAR/DoorKey-6x6-v0", 600_000),))
-    c = one[("pagar-gail", "gail")]
-    assert c["on"] == ["DoorKey-6x6-v0"] and c["final"][0] == 1.0 and c["verdict"].startswith("final: supported")
-    assert [r["on"] for r in one["rows"] if r["candidate"] == "pagar-gail" and r["baseline"] == "gail"] == \
-        [["DoorKey-6x6-v0"]]  # no row over all the claim's tasks before S9N1 has runs
+    rows = [r for r in one["rows"] if r["candidate"] == "pagar-gail" and r["baseline"] == "gail"]
+    assert [r["on"] for r in rows] == [["DoorKey-6x6-v0"], []]
+    assert rows[0]["final"][0] == 1.0 and rows[0]["verdict"].startswith("final: supported")
+    assert rows[1]["verdict"] == "not run yet" and rows[1]["final"] is None
+    assert rows[1]["missing"] == ["pagar-gail on SimpleCrossingS9N1-v0", "gail on SimpleCrossingS9N1-v0"]
+    shown = stats.claim_rows([{"demos": 10, "claims": rows}])
+    assert shown[1][-1] == "not run yet (pagar-gail on SimpleCrossingS9N1-v0, gail on SimpleCrossingS9N1-v0)"
     from pagar_bench.tasks.suites import SUITES
 
     transfer = SUITES["minigrid-transfer"].claims[0]
     assert transfer.tasks == ("PAGAR/SimpleCrossingS9N2-v0", "PAGAR/SimpleCrossingS9N3-v0")  # not FourRooms
+
+
+@pytest.mark.parametrize("shape", [((5, 1), (5, 1)), ((5, 2), (5, 2)), ((3, 3), (5, 3)), ((10, 2), (7, 2))])
+@pytest.mark.parametrize("levels", [None, 4])
+def test_improvement_interval_gives_rliables_bits(shape, levels):
+    """All resamples at once: the same point, resamples and percentile interval as rliable's
+    get_interval_estimates on probability_of_improvement, to the bit (ties included)."""
+    rng = np.random.default_rng(sum(shape[0]) + (levels or 0))
+    x, y = ((rng.integers(0, levels + 1, s) / levels) if levels else rng.random(s) for s in shape)
+    np.random.seed(11)
+    point, ci = library.get_interval_estimates({"xy": [x, y]}, metrics.probability_of_improvement, reps=REPS)
+    state = np.random.get_state()
+    assert stats.improvement_interval(x, y, REPS, 11) == (point["xy"], ci["xy"][0], ci["xy"][1])
+    assert np.array_equal(np.random.get_state()[1], state[1])  # the caller's RNG left alone
+    assert stats.improvement_interval(np.ones((4, 1)), np.ones((4, 1)), REPS, 0) == (0.5, 0.5, 0.5)
+
+
+def test_a_five_against_five_verdict_does_not_hang_on_the_bootstrap_seed():
+    """One candidate run beating 4 of 5 baseline runs, the others beating none: the bootstrapped
+    P takes the values k * m / 25, and the exact 97.5% point is 0.48 (P(> 0.48) = 0.022). With
+    2000 resamples some seeds put the CI's end at 0.60 (inconclusive); with the default
+    IMPROVEMENT_REPS every seed finds 0.48: contradicted."""
+    cand = np.array([[0.9], [0.1], [0.1], [0.1], [0.1]])
+    base = np.array([[0.5], [0.5], [0.5], [0.5], [0.95]])
+    assert stats.probability_of_improvement(cand, base) == pytest.approx(0.16)
+    few = {stats.improvement_interval(cand, base, 2000, seed)[2] for seed in range(40)}
+    assert few >= {0.48, 0.6}  # the verdict the seed picks
+    highs = [stats.improvement_interval(cand, base, stats.IMPROVEMENT_REPS, seed)[2] for seed in range(3)]
+    assert highs == [0.48] * 3 and stats.verdict((0.16, 0.0, highs[0])) == "contradicted"
+
+
+def test_exact_ties_share_a_rank_and_boards_do_not_share_resamples():
+    records = [make_record("PAGAR/DoorKey-6x6-v0", algo, s, frames=300_000, success=1.0, demos=d)
+               for algo in ("gail", "vail", "f-irl") for s in range(3) for d in (1, 10)]
+    spread = [0.05, 0.3, 0.55, 0.1, 0.8, 0.45, 0.2, 0.65, 0.35, 0.9]
+    records += [make_record("PAGAR/DoorKey-6x6-v0", "iq-learn", s, frames=300_000, success=spread[s], demos=d)
+                for s in range(10) for d in (1, 10)]
+    boards = stats.analyse(records, reps=REPS)
+    entries = boards[0]["entries"]
+    assert [(e["algo"], e["rank"], e["tied"]) for e in entries] == [
+        ("f-irl", 1, True), ("gail", 1, True), ("vail", 1, True), ("iq-learn", 4, False)]
+    assert [row[0] for row in stats.leaderboard_rows(boards[0])] == ["1=", "1=", "1=", "4"]
+    # the same scores on two boards (1 and 10 demos): their own resamples, so other intervals
+    one, ten = ({e["algo"]: e["iqm"] for e in b["entries"]} for b in boards)
+    assert one["iq-learn"][0] == ten["iq-learn"][0] and one["iq-learn"] != ten["iq-learn"]
+
+
+def test_reps_must_be_a_positive_integer():
+    with pytest.raises(stats.PagarBenchError, match="reps must be a positive integer"):
+        stats.analyse(_board_records(), reps=0)
