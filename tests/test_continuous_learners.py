@@ -2,9 +2,9 @@
 
 Quality is the benchmarks' business (benchmarks/sanity.py); this checks that each algorithm
 takes each task's observation and action spaces end to end: it learns, counts its frames,
-keeps its metrics and rewards finite and acts inside the action box. Tasks whose expert is
-not trained yet (Ant, AntMaze) learn from a random policy's episodes: the
-learners do not care who made the demonstrations.
+keeps its metrics and rewards finite and acts inside the action box. A task whose expert is
+not available (an expert not shipped, e.g. with the weights folder emptied) learns from a
+random policy's episodes: the learners do not care who made the demonstrations.
 """
 
 from __future__ import annotations
