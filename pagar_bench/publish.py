@@ -384,7 +384,7 @@ def _in_suite_grid(record: dict[str, Any]) -> bool:
 
     s = SUITES.get(stats.record_suite(record))
     return s is not None and record["task"] in s.tasks and record["algo"] in s.algos and \
-        record["demos"]["episodes"] in s.demos and record["demos"]["quality"] == "optimal" and record["seed"] in s.seeds
+        record["demos"]["episodes"] in s.demos and stats.board_key(record)[2] == "optimal" and record["seed"] in s.seeds
 
 
 def suite_progress(suite: str, published: int) -> str:
@@ -613,6 +613,7 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboards",
             seed: int = 0, warn: Any = None) -> dict[str, Any]:
     """Copy the valid records of ``results`` into ``out/runs/<suite>`` and regenerate ``out`` from
     ``out/runs`` (see the module doc). Returns the ``leaderboard.json`` data."""
+    stats.check_reps(reps)  # before anything is copied
     out = Path(out)
     source = runs_folder(results)
     target_runs = out / "runs"

@@ -13,8 +13,10 @@ sweep deciding whether a cell is finished, the statistics and the publisher, and
    and copied next to every published leaderboard;
 3. it is consistent in ways a schema cannot say: the task is registered (and named by its
    canonical id), the acceptance threshold and verdict are the task's own (a submission
-   cannot lower the bar), the fields repeated in ``run`` agree, frames never decrease
-   along the curve and protagonist frames never exceed all frames.
+   cannot lower the bar), the fields repeated in ``run`` agree, frames and protagonist
+   frames never decrease along the curve, protagonist frames never exceed all frames, and
+   the curve runs from frame 0 to the run's frames and protagonist frames (the statistics
+   read it at fractions of the budget).
 
 Every failure is an :class:`InvalidRunError`, one line naming the file, the field and the
 problem. The identity of a run - task, algorithm, demonstrations, seed - gives its file

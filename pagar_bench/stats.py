@@ -171,7 +171,9 @@ def improvement_interval(scores_x: np.ndarray, scores_y: np.ndarray, reps: int, 
     task by task, x before y; the same percentile interval), computed for all resamples at
     once: each resample's U is its run counts against the pairwise win matrix (exact in
     floating point: integers and halves), so ``reps`` in the tens of thousands take a second
-    where rliable's per-resample calls take minutes. The tests check the bits against rliable."""
+    where rliable's per-resample calls take minutes. The tests check the bits against rliable.
+    With unequal run counts the two sides' draws interleave with different ranges, so they are
+    drawn resample by resample (a few seconds for 50,000)."""
     x = np.asarray(scores_x, dtype=float)
     y = np.asarray(scores_y, dtype=float)
     (n_x, tasks), n_y = x.shape, y.shape[0]
@@ -356,8 +358,8 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
     (the paper's x-axis). A reading is supported when the CI's lower end is above 0.5,
     contradicted when its upper end is below, inconclusive otherwise; a row gets no verdict
     before both algorithms have ``MIN_CLAIM_RUNS`` runs (the least seed count a cell of the
-    grid may have) on each of its tasks. The claim's tasks that both sides have not run yet
-    get one "not run yet" row naming what is missing."""
+    grid may have) on each of its tasks. The claim's tasks that not both sides have run
+    yet get one "not run yet" row naming what is missing."""
     from pagar_bench.tasks.suites import SUITES
 
     if suite not in SUITES:
@@ -427,8 +429,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     for P(X > Y) (the matrix and the claims)."""
     from pagar_bench.tasks.references import normalised_return
 
-    if reps is not None and (isinstance(reps, bool) or not isinstance(reps, int) or reps < 1):
-        raise PagarBenchError(f"reps must be a positive integer (bootstrap resamples), got {reps!r}")
+    check_reps(reps)
     reps, improvement_reps = (DEFAULT_REPS, IMPROVEMENT_REPS) if reps is None else (reps, reps)
 
     suite, n_demos, quality = key
@@ -533,8 +534,15 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     }
 
 
+def check_reps(reps: Any) -> None:
+    """Refuse a resample count that is not a positive integer (None: the defaults)."""
+    if reps is not None and (isinstance(reps, bool) or not isinstance(reps, (int, np.integer)) or reps < 1):
+        raise PagarBenchError(f"reps must be a positive integer (bootstrap resamples), got {reps!r}")
+
+
 def analyse(records: Sequence[dict[str, Any]], *, reps: int | None = None, seed: int = 0) -> list[dict[str, Any]]:
     """Every leaderboard the records make, ordered by suite (in ``SUITES`` order, custom last) and setting."""
+    check_reps(reps)
     from pagar_bench.tasks.suites import SUITES
 
     groups: dict[tuple[str, int, str], list[dict[str, Any]]] = {}

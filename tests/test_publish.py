@@ -253,5 +253,17 @@ def test_a_suite_counts_the_cells_of_its_grid_only():
     assert not _in_suite_grid(make_record("PAGAR/DoorKey-6x6-v0", "vail", 0, frames=300_000))  # gail, pagar-gail
     assert not _in_suite_grid(make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=300_000, demos=1))
     assert not _in_suite_grid(make_record("PAGAR/DoorKey-5x5-v0", "gail", 0, frames=1000))  # custom
+    older = make_record("PAGAR/DoorKey-6x6-v0", "gail", 1, frames=300_000)
+    older["demos"].pop("quality")
+    older["run"].pop("demo_quality")  # both optional: the boards read such a record as optimal demos
+    assert _in_suite_grid(older)
     assert suite_progress("minigrid-small", 12).endswith("; complete.")
     assert "; partial" in suite_progress("minigrid-small", 11)
+
+
+def test_bad_reps_are_refused_before_anything_is_copied(tmp_path):
+    from pagar_bench.errors import PagarBenchError
+
+    with pytest.raises(PagarBenchError, match="reps must be a positive integer"):
+        publish(_results(tmp_path / "a", _grid(seeds=[0])), tmp_path / "lb", reps=0)
+    assert not (tmp_path / "lb").exists()
