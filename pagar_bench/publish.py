@@ -377,14 +377,16 @@ def draw_plots(board: dict[str, Any], out: Path) -> None:
 
 # -------------------------------------------------------------------------------- Markdown
 
-def _in_suite_grid(record: dict[str, Any]) -> bool:
-    """Whether ``record`` is a cell of its suite's default grid (task, algorithm, demonstration
-    count and quality, seed): what the suite's "N of the M runs" counts."""
+def _grid_suite(record: dict[str, Any]) -> str | None:
+    """The suite whose default grid ``record`` is a cell of (task, algorithm, demonstration
+    count and quality, seed), else None: what a suite's "N of the M runs" counts."""
     from pagar_bench.tasks.suites import SUITES
 
-    s = SUITES.get(stats.record_suite(record))
-    return s is not None and record["task"] in s.tasks and record["algo"] in s.algos and \
-        record["demos"]["episodes"] in s.demos and stats.board_key(record)[2] == "optimal" and record["seed"] in s.seeds
+    suite, n_demos, quality = stats.board_key(record)
+    s = SUITES.get(suite)
+    inside = s is not None and record["task"] in s.tasks and record["algo"] in s.algos and n_demos in s.demos \
+        and quality == "optimal" and record["seed"] in s.seeds
+    return suite if inside else None
 
 
 def suite_progress(suite: str, published: int) -> str:
@@ -537,7 +539,7 @@ def _board_html(board: dict[str, Any]) -> str:
     parts = [f'<section id="{_e(slug)}">', f"<h2>{_e(board['title'])}</h2>",
              f"<p>Tasks: {_e(', '.join(stats.short_task(t) for t in board['tasks']))}. Ranked by IQM of the final "
              f"held-out success rate over runs and tasks, 95% stratified-bootstrap intervals "
-             f"({board['reps']:,} resamples, {board.get('improvement_reps', board['reps']):,} for P(X > Y); seed {board['seed']}); acceptable runs with a Wilson interval.</p>",
+             f"({_e(stats.resamples_text(board))}); acceptable runs with a Wilson interval.</p>",
              _html_table(stats.LEADERBOARD_COLUMNS, stats.leaderboard_rows(board), numeric=(0, 2, 3, 4, 5, 6, 7, 8, 9),
                          values=values, table_id=f"leaderboard-{slug}", algo_columns=(1,))]
     if board["unranked"]:
@@ -638,7 +640,7 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboards",
     for board in boards:
         draw_plots(board, out)
         generated += [rel for rel, _ in board_plots(board)]
-    published = collections.Counter(stats.record_suite(r) for r in records if _in_suite_grid(r))
+    published = collections.Counter(suite for r in records if (suite := _grid_suite(r)) is not None)
     for suite in dict.fromkeys(b["suite"] for b in boards):
         emit(f"{suite}.md", suite_markdown(suite, [b for b in boards if b["suite"] == suite], published[suite]))
     emit("README.md", index_markdown(boards, len(records), published))

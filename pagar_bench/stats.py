@@ -429,7 +429,6 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     for P(X > Y) (the matrix and the claims)."""
     from pagar_bench.tasks.references import normalised_return
 
-    check_reps(reps)
     reps, improvement_reps = (DEFAULT_REPS, IMPROVEMENT_REPS) if reps is None else (reps, reps)
 
     suite, n_demos, quality = key
@@ -532,6 +531,12 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
                    "algos": {a: {"iqm": _triple(p), "low": _triple(lo), "high": _triple(hi),
                                  "protagonist_frames": prot_x[a]} for a, (p, lo, hi) in eff.items()}},
     }
+
+
+def resamples_text(board: dict[str, Any]) -> str:
+    """How a board's intervals were bootstrapped, for its Markdown and its web page."""
+    return (f"{board['reps']:,} resamples, {board.get('improvement_reps', board['reps']):,} for P(X > Y); "
+            f"seed {board['seed']}")
 
 
 def check_reps(reps: Any) -> None:
@@ -680,7 +685,7 @@ def board_markdown(board: dict[str, Any], heading: str = "###") -> str:
     tasks = ", ".join(short_task(t) for t in board["tasks"])
     parts = [f"{heading} {md_escape(board['title'])}", "",
              f"Tasks: {md_escape(tasks)}. Ranked by IQM of the final held-out success rate over runs and tasks; "
-             f"95% stratified-bootstrap intervals ({board['reps']:,} resamples, {board.get('improvement_reps', board['reps']):,} for P(X > Y); seed {board['seed']}). "
+             f"95% stratified-bootstrap intervals ({resamples_text(board)}). "
              "Acceptable runs: final policy in the task's acceptable set (success rate at least the task's "
              "threshold), with a Wilson interval.", "",
              markdown_table(LEADERBOARD_COLUMNS, leaderboard_rows(board))]

@@ -246,17 +246,17 @@ def test_cli_stats_prints_the_tables_and_json(tmp_path, capsys):
 def test_a_suite_counts_the_cells_of_its_grid_only():
     """"N of the M runs of the suite's grid": runs of the suite's board that are not cells of its
     grid (another seed, algorithm or demonstration count) are published, not counted."""
-    from pagar_bench.publish import _in_suite_grid, suite_progress
+    from pagar_bench.publish import _grid_suite, suite_progress
 
-    assert _in_suite_grid(make_record("PAGAR/DoorKey-6x6-v0", "gail", 2, frames=300_000))  # minigrid-small
-    assert not _in_suite_grid(make_record("PAGAR/DoorKey-6x6-v0", "gail", 12, frames=300_000))  # seeds 0-2
-    assert not _in_suite_grid(make_record("PAGAR/DoorKey-6x6-v0", "vail", 0, frames=300_000))  # gail, pagar-gail
-    assert not _in_suite_grid(make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=300_000, demos=1))
-    assert not _in_suite_grid(make_record("PAGAR/DoorKey-5x5-v0", "gail", 0, frames=1000))  # custom
+    assert _grid_suite(make_record("PAGAR/DoorKey-6x6-v0", "gail", 2, frames=300_000)) == "minigrid-small"
+    assert _grid_suite(make_record("PAGAR/DoorKey-6x6-v0", "gail", 12, frames=300_000)) is None  # seeds 0-2
+    assert _grid_suite(make_record("PAGAR/DoorKey-6x6-v0", "vail", 0, frames=300_000)) is None  # gail, pagar-gail
+    assert _grid_suite(make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=300_000, demos=1)) is None
+    assert _grid_suite(make_record("PAGAR/DoorKey-5x5-v0", "gail", 0, frames=1000)) is None  # custom
     older = make_record("PAGAR/DoorKey-6x6-v0", "gail", 1, frames=300_000)
     older["demos"].pop("quality")
     older["run"].pop("demo_quality")  # both optional: the boards read such a record as optimal demos
-    assert _in_suite_grid(older)
+    assert _grid_suite(older) == "minigrid-small"
     assert suite_progress("minigrid-small", 12).endswith("; complete.")
     assert "; partial" in suite_progress("minigrid-small", 11)
 
