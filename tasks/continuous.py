@@ -239,8 +239,8 @@ def continuous_specs() -> list[TaskSpec]:
         *locomotion_specs(),
         _goal_spec("PAGAR/PointMaze-Medium-v0", make_point_maze_medium, "PointMaze_Medium-v3", MAZE_GOAL, 600,
                    "pointmaze-waypoints", 2_000_000, ENDS_AT_GOAL),
-        # expert: the maze planner steering the trained Ant expert (AntMazeWaypoints); it
-        # acts once PAGAR/Ant-v0's expert is shipped
+        # expert: the maze planner steering a trained Ant actor (AntMazeWaypoints: the
+        # antmaze-ant snapshot of the Ant run where shipped, else PAGAR/Ant-v0's expert)
         _goal_spec("PAGAR/AntMaze-UMaze-v0", make_ant_maze, "AntMaze_UMaze-v5",
                    "ant's torso within 0.45 of the goal (episode ends there)", 700, "antmaze-waypoints", 5_000_000,
                    ENDS_AT_GOAL + "expert: the maze planner steering PAGAR/Ant-v0's expert, "),

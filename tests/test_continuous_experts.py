@@ -159,6 +159,21 @@ def test_turning_the_ants_observation_is_the_observation_of_the_turned_ant():
         ant_observation_turned(np.zeros(27), 0.0)
 
 
+def _save_ant_actor(folder, weight):
+    """A hand-made Ant actor (105 -> 8, tanh of ``weight @ obs``) beside its card, in ``folder``."""
+    import hashlib
+    import json
+
+    from safetensors.numpy import save_file
+
+    tensors = {"layer0.weight": np.asarray(weight, np.float32), "layer0.bias": np.zeros(8, np.float32)}
+    save_file(tensors, str(folder / "ant.safetensors"))
+    card = {"format": "pagar-bench-actor/1", "algo": "SAC", "layers": ["layer0"], "obs_dim": 105,
+            "action_low": [-1.0] * 8, "action_high": [1.0] * 8, "squash": "tanh",
+            "sha256": hashlib.sha256((folder / "ant.safetensors").read_bytes()).hexdigest()}
+    (folder / "ant.json").write_text(json.dumps(card))
+
+
 def test_antmaze_expert_steers_the_shipped_ant_actor_toward_the_planners_target(tmp_path):
     from safetensors.numpy import save_file
 
@@ -168,27 +183,57 @@ def test_antmaze_expert_steers_the_shipped_ant_actor_toward_the_planners_target(
     env = gym.make("PAGAR/AntMaze-UMaze-v0")
     with pytest.raises(ExpertNotTrainedError, match="train_locomotion train --task PAGAR/Ant-v0"):
         AntMazeWaypoints(env, weights_dir=tmp_path)
-    # a hand-made Ant actor (105 -> 8) beside its card
-    import hashlib
-
-    rng = np.random.default_rng(0)
-    tensors = {"layer0.weight": rng.normal(size=(8, 105)).astype(np.float32), "layer0.bias": np.zeros(8, np.float32)}
-    save_file(tensors, str(tmp_path / "ant.safetensors"))
-    card = {"format": "pagar-bench-actor/1", "algo": "SAC", "layers": ["layer0"], "obs_dim": 105,
-            "action_low": [-1.0] * 8, "action_high": [1.0] * 8, "squash": "tanh",
-            "sha256": hashlib.sha256((tmp_path / "ant.safetensors").read_bytes()).hexdigest()}
-    (tmp_path / "ant.json").write_text(__import__("json").dumps(card))
-    expert = AntMazeWaypoints(env, weights_dir=tmp_path)
+    _save_ant_actor(tmp_path, np.random.default_rng(0).normal(size=(8, 105)))
+    expert = AntMazeWaypoints(env, weights_dir=tmp_path, turn_rate=0.1)
     actor, _ = MLPActor.load(tmp_path / "ant.safetensors")
+    with pytest.raises(PagarBenchError, match="turn_rate"):
+        AntMazeWaypoints(env, weights_dir=tmp_path, turn_rate=0.0)
+    for episode in range(2):
+        obs, _ = env.reset(seed=eval_seeds(2)[episode])
+        sent = []
+        for step in range(4):
+            ant = expert._base.ant_env
+            own = np.asarray(ant._get_obs())[2:]
+            np.testing.assert_allclose(own, obs[4:], atol=1e-6)  # the flat observation's ant part
+            delta = expert.target() - expert.position()
+            assert expert.direction() == pytest.approx(np.arctan2(delta[1], delta[0]))
+            assert expert.torso_height() == ant.data.qpos[2] > 0.3  # upright, a few steps in
+            action = expert(obs)
+            if step == 0:  # a new episode (the second one too) starts on the target's direction
+                assert expert.heading() == pytest.approx(expert.direction())
+            else:  # then the heading turns toward it at most turn_rate per step
+                turned = (expert.direction() - sent[-1] + np.pi) % (2 * np.pi) - np.pi
+                assert expert.heading() - sent[-1] == pytest.approx(np.clip(turned, -0.1, 0.1))
+            sent.append(expert.heading())
+            np.testing.assert_allclose(action, actor(ant_observation_turned(own, expert.heading())), atol=1e-6)
+            assert env.action_space.contains(action)
+            obs, *_ = env.step(action)
+
+
+def test_antmaze_expert_shakes_a_standing_ant_with_noise_seeded_per_episode(tmp_path):
+    from pagar_bench.experts.continuous import AntMazeWaypoints
+
+    _save_ant_actor(tmp_path, np.zeros((8, 105)))  # acts 0 always: the ant stands still
+    env = gym.make("PAGAR/AntMaze-UMaze-v0")
+    expert = AntMazeWaypoints(env, weights_dir=tmp_path, still_speed=0.2, still_steps=5, unstick_noise=0.5)
+    episodes = []
+    for seed in eval_seeds(1) * 2:  # the same episode twice: the noise starts afresh with each
+        obs, _ = env.reset(seed=seed)
+        actions = []
+        for _ in range(12):
+            actions.append(expert(obs))
+            obs, *_ = env.step(actions[-1])
+        episodes.append(np.array(actions))
+    first, again = episodes
+    np.testing.assert_array_equal(first, again)
+    # standing at reset: still for steps 1-4, noise from the 5th, none again once it moves
+    assert np.all(first[:4] == 0) and np.abs(first[4]).max() > 0.1
+    assert any(np.all(action == 0) for action in first[5:])
+    assert np.all(np.abs(first) <= 1.0)
+    with pytest.raises(PagarBenchError, match="still_steps"):
+        AntMazeWaypoints(env, weights_dir=tmp_path, still_steps=0)
+    quiet = AntMazeWaypoints(env, weights_dir=tmp_path, unstick_noise=0.0)
     obs, _ = env.reset(seed=eval_seeds(1)[0])
-    for _ in range(3):
-        ant = expert._base.ant_env
-        own = np.asarray(ant._get_obs())[2:]
-        np.testing.assert_allclose(own, obs[4:], atol=1e-6)  # the flat observation's ant part
-        delta = expert.target() - expert.position()
-        assert expert.heading() == pytest.approx(np.arctan2(delta[1], delta[0]))
-        assert expert.torso_height() == ant.data.qpos[2] > 0.3  # upright, a few steps in
-        action = expert(obs)
-        np.testing.assert_allclose(action, actor(ant_observation_turned(own, expert.heading())), atol=1e-6)
-        assert env.action_space.contains(action)
-        obs, *_ = env.step(action)
+    for _ in range(15):
+        assert np.all(quiet(obs) == 0)
+        obs, *_ = env.step(np.zeros(8))

@@ -741,3 +741,28 @@ def test_actor_card_with_an_unknown_squash_is_refused(tmp_path):
     card_path.write_text(json.dumps({**card, "squash": "sigmoid"}))
     with pytest.raises(PagarBenchError, match="'squash' must be one of"):
         MLPActor.load(path)
+
+
+def test_an_ant_snapshot_installed_as_antmaze_ant_is_the_one_antmaze_steers(tmp_path, capsys):
+    from pagar_bench.experts.continuous import AntMazeWaypoints
+    from pagar_bench.experts.train_locomotion import main
+
+    out, weights = tmp_path / "run", tmp_path / "weights"
+    train(LocomotionTrainConfig(task="PAGAR/Ant-v0", steps=120, checkpoint_every=60, log_every=60,
+                                eval_episodes=1, final_eval_episodes=1, algo_kwargs=TINY), out)
+    export(out, install=True, weights_dir=weights)
+    env = gym.make("PAGAR/AntMaze-UMaze-v0")
+    assert AntMazeWaypoints(env, weights_dir=weights).card["training"]["frames"] == 120  # the Ant expert
+    installed = export(out, install=True, weights_dir=weights, step=60, name="antmaze-ant")
+    assert installed == weights / "antmaze-ant.safetensors"
+    card = json.loads(installed.with_suffix(".json").read_text())
+    assert card["training"]["export_command"].endswith(f"export {out} --install --step 60 --as antmaze-ant")
+    assert AntMazeWaypoints(env, weights_dir=weights).card["training"]["frames"] == 60  # its own ant now
+    assert json.loads((weights / "ant.json").read_text())["training"]["frames"] == 120  # Ant's expert unchanged
+    with pytest.raises(PagarBenchError, match="give --install with it"):
+        export(out, step=60, name="antmaze-ant")
+    with pytest.raises(PagarBenchError, match="installs as ant or as one of antmaze-ant"):
+        export(out, install=True, weights_dir=weights, name="hopper")
+    with pytest.raises(SystemExit):  # argparse: not a choice
+        main(["export", str(out), "--as", "walker2d"])
+    assert "invalid choice: 'walker2d'" in capsys.readouterr().err

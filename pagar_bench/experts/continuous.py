@@ -287,62 +287,125 @@ def ant_observation_turned(obs: np.ndarray, angle: float) -> np.ndarray:
 
 
 class AntMazeWaypoints(MazeWaypoints):
-    """Expert of gymnasium-robotics AntMaze (``PAGAR/AntMaze-UMaze-v0``): the shipped Ant
-    locomotion expert (``PAGAR/Ant-v0``'s, trained to run along +x), steered.
+    """Expert of gymnasium-robotics AntMaze (``PAGAR/AntMaze-UMaze-v0``): an Ant actor trained
+    to run along +x, steered: ``antmaze-ant.safetensors`` where it is shipped (a snapshot of
+    the Ant run chosen for how it turns: ``train_locomotion export RUN --install --step N --as
+    antmaze-ant``), else the Ant locomotion expert (``PAGAR/Ant-v0``'s).
 
-    Every call: the :class:`MazeWaypoints` target; the direction from the ant's torso to it;
-    the ant's own Ant-v5 observation turned by minus that direction
-    (:func:`ant_observation_turned`), so the forward-running actor runs toward the target.
-    AntMaze's ant is Ant-v5's (same model, gears, frame skip and 105-entry observation), so
-    the actor takes it unchanged. It has no expert before the Ant one is shipped:
+    Every call: the :class:`MazeWaypoints` target and the direction from the ant's torso to
+    it; the commanded heading turns toward that direction by at most ``turn_rate`` per step
+    (it starts each episode on it); the ant's own Ant-v5 observation turned by minus the
+    heading (:func:`ant_observation_turned`), so the forward-running actor runs along it.
+    The actor never learnt to turn: told to run at a right angle to its speed, it often
+    bounds over or stops dead (a standing pose its deterministic action holds). So the
+    command turns gradually, and an ant that has stood still (torso slower than
+    ``still_speed``) for ``still_steps`` steps gets Gaussian noise (``unstick_noise``) on its
+    action until it moves again; the noise is seeded afresh each episode, so the expert stays
+    deterministic. With the first shipped Ant actor on 100 held-out seeds
+    (``benchmarks/antmaze_steering.py``), turning gradually took the success rate from 0.35
+    to 0.61, and the noise on a standing ant took it to 0.72. AntMaze's ant is Ant-v5's (same
+    model, gears, frame skip and 105-entry observation), so the actor takes it unchanged.
+    It has no expert before the Ant one is shipped:
     :class:`~pagar_bench.experts.locomotion.ExpertNotTrainedError` names its training command.
+
+    A new episode is told by the simulation clock going back (``reset`` zeroes it), so the
+    expert stays a plain ``obs -> action`` callable.
 
     Args:
         env: an AntMaze env (any wrapping).
         clearance: distance (metres) a straight run keeps from wall cells: the ant's legs
             reach about 0.6 from its torso.
-        weights_dir: where the Ant actor is read (default: the package's weights).
+        weights_dir: where the Ant actors are read (default: the package's weights).
+        turn_rate: the most the commanded heading turns in one step (radians); ``None``:
+            the heading is the target's direction at once.
+        still_speed, still_steps, unstick_noise: when an ant counts as standing still (m/s of
+            its torso's horizontal speed, for that many steps) and the standard deviation of
+            the noise that moves it; ``unstick_noise=0`` turns this off.
     """
 
     BODY = "ant_env"
 
-    def __init__(self, env: gym.Env, clearance: float = 1.0, weights_dir: Any = None):
-        from pagar_bench.experts.locomotion import AntExpert, ExpertNotTrainedError
+    def __init__(self, env: gym.Env, clearance: float = 1.0, weights_dir: Any = None,
+                 turn_rate: float | None = 0.1, still_speed: float = 0.2, still_steps: int = 10,
+                 unstick_noise: float = 0.5):
+        from pagar_bench.experts.locomotion import ExpertNotTrainedError
 
         super().__init__(env, clearance)
+        if turn_rate is not None and not turn_rate > 0:
+            raise PagarBenchError(f"turn_rate must be positive (radians per step) or None, got {turn_rate!r}")
+        if not (still_speed >= 0 and still_steps >= 1 and unstick_noise >= 0):
+            raise PagarBenchError("still_speed and unstick_noise must be at least 0 and still_steps at least 1, got "
+                                  f"{still_speed!r}, {unstick_noise!r}, {still_steps!r}")
+        self.turn_rate = turn_rate
+        self.still_speed, self.still_steps, self.unstick_noise = float(still_speed), int(still_steps), unstick_noise
+        self._heading: float | None = None  # the commanded heading; None: a new episode
+        self._clock = np.inf
+        self._still = 0  # steps the ant has stood still
+        self._rng = np.random.default_rng(0)
         try:
-            self.actor, self.card = AntExpert.load_actor(weights_dir)
+            self.actor, self.card = self.load_actor(weights_dir)
         except ExpertNotTrainedError as err:
             raise ExpertNotTrainedError(f"AntMaze's expert steers the Ant expert, and {err}") from None
         if self.actor.obs_dim != 105:
             raise PagarBenchError(f"the Ant expert takes {self.actor.obs_dim} observations; AntMaze's ant gives 105")
 
+    @staticmethod
+    def _steered(weights_dir: Any = None) -> type:
+        """The actor class read: AntMaze's own steered ant where shipped, else the Ant expert."""
+        from pagar_bench.experts.locomotion import AntExpert, SteeredAnt
+
+        return SteeredAnt if SteeredAnt.weights_path(weights_dir).is_file() else AntExpert
+
+    @classmethod
+    def load_actor(cls, weights_dir: Any = None) -> tuple[Any, dict]:
+        """The Ant actor this expert steers and its card."""
+        return cls._steered(weights_dir).load_actor(weights_dir)
+
     @classmethod
     def available(cls) -> bool:
-        from pagar_bench.experts.locomotion import AntExpert
-
-        return AntExpert.available()
+        return cls._steered().available()
 
     @classmethod
     def weights_fingerprint(cls) -> str:
-        from pagar_bench.experts.locomotion import AntExpert
-
-        return AntExpert.weights_fingerprint()
+        return cls._steered().weights_fingerprint()
 
     def torso_height(self) -> float:
         """The height (z) of the ant's torso now: how a benchmark tells an ant on its back."""
         return float(self._body().data.qpos[2])
 
-    def heading(self) -> float:
-        """The direction (radians from +x) the ant is sent now."""
+    def direction(self) -> float:
+        """The direction (radians from +x) from the ant's torso to the planner's target now."""
         delta = self.target() - self.position()
         return float(np.arctan2(delta[1], delta[0]))
 
-    def __call__(self, obs: Any) -> np.ndarray:
+    def heading(self) -> float | None:
+        """The heading the ant was last sent along (radians; None before its first step)."""
+        return self._heading
+
+    def _turn_heading(self) -> float:
         ant = self._body()
+        if ant.data.time < self._clock:  # the clock went back: a new episode
+            self._heading, self._still, self._rng = None, 0, np.random.default_rng(0)
+        self._clock = float(ant.data.time)
+        want = self.direction()
+        if self._heading is None or self.turn_rate is None:
+            self._heading = want
+        else:
+            delta = (want - self._heading + np.pi) % (2 * np.pi) - np.pi
+            self._heading += float(np.clip(delta, -self.turn_rate, self.turn_rate))
+        return self._heading
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        heading = self._turn_heading()
         # AntMaze's ant env keeps x, y in its observation (the maze's achieved goal); Ant-v5's does not
+        ant = self._body()
         own = np.asarray(ant._get_obs(), dtype=np.float64)[2:]
-        return _box_clip(self.action_space, self.actor(ant_observation_turned(own, self.heading())))
+        action = self.actor(ant_observation_turned(own, heading))
+        moving = np.linalg.norm(ant.data.qvel[:2]) >= self.still_speed
+        self._still = 0 if moving else self._still + 1
+        if self._still >= self.still_steps and self.unstick_noise > 0:
+            action = action + self.unstick_noise * self._rng.standard_normal(np.shape(action))
+        return _box_clip(self.action_space, action)
 
 
 class FetchReachController:

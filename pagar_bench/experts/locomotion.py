@@ -318,5 +318,13 @@ class AntExpert(LocomotionExpert):
     NAME, TASK = "ant", "PAGAR/Ant-v0"
 
 
+class SteeredAnt(AntExpert):
+    """A snapshot of the Ant run shipped for AntMaze's planner to steer
+    (:class:`pagar_bench.experts.continuous.AntMazeWaypoints`), installed with
+    ``train_locomotion export RUN --install --step N --as antmaze-ant``."""
+
+    NAME = "antmaze-ant"
+
+
 class SwimmerExpert(LocomotionExpert):
     NAME, TASK = "swimmer", "PAGAR/Swimmer-v0"

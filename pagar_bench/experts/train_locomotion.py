@@ -24,7 +24,9 @@ so the expert that ships need not be the last one.
 checkpoint's evaluation (held-out seeds stay for the shipped expert's table); ``--install``
 copies both into the package
 (``pagar_bench/experts/weights/``), where :mod:`pagar_bench.experts.locomotion` loads them as
-the task's expert. Checkpoints are SB3's own format (a zip with pickled parts, and a pickled
+the task's expert; ``--install --as antmaze-ant`` installs an Ant actor as the one AntMaze's
+planner steers instead (:class:`pagar_bench.experts.continuous.AntMazeWaypoints`: the actor that
+runs Ant best need not turn best). Checkpoints are SB3's own format (a zip with pickled parts, and a pickled
 replay buffer): they are this machine's working files, read back only by ``train`` from the
 folder it wrote (or from its carry, below); what ships is the safetensors actor alone.
 
@@ -112,6 +114,8 @@ ALGOS: dict[str, tuple[str, dict[str, Any], str]] = {
     "ARS": ("LinearPolicy", {}, "rl-baselines3-zoo hyperparams/ars.yml Swimmer-v3 (its hub agent card), 1 env"),
 }
 CHECKPOINT = "checkpoint"
+# other names an exported actor installs under (``export --as``) -> the task it was trained on
+INSTALL_NAMES: dict[str, str] = {"antmaze-ant": "ant"}  # locomotion.SteeredAnt: AntMaze's planner steers it
 
 
 def algo_class(algo: str) -> type:
@@ -485,19 +489,21 @@ def _weights_return(frames: int, evals: list, result: dict | None) -> dict | Non
     return {"mean": at[-1]["mean_return"], "episodes": at[-1]["episodes"], "seeds": EVAL_SEEDS} if at else None
 
 
-def export_command(out: Path | str, step: int | None = None) -> str:
-    """The command that installs the actor of the run in ``out`` (of checkpoint ``step``)."""
+def export_command(out: Path | str, step: int | None = None, name: str | None = None) -> str:
+    """The command that installs the actor of the run in ``out`` (of checkpoint ``step``, as
+    ``name``)."""
     return (f"python -m pagar_bench.experts.train_locomotion export {shlex.quote(str(out))} --install"
-            + ("" if step is None else f" --step {step}"))
+            + ("" if step is None else f" --step {step}") + ("" if name is None else f" --as {name}"))
 
 
-def installed_card(card: dict, config: LocomotionTrainConfig, out: Path | str, step: int | None) -> dict:
+def installed_card(card: dict, config: LocomotionTrainConfig, out: Path | str, step: int | None,
+                   name: str | None = None) -> dict:
     """``card`` as it is shipped: the run's training command rebuilt from its saved config (older
     snapshot cards left flags out), the command that exported it, and the weights' own return
     (cards written before that field get it from their evaluations)."""
     training = dict(card["training"])
     training["command"] = train_command(config, Path(out))
-    training["export_command"] = export_command(out, step)
+    training["export_command"] = export_command(out, step, name)
     if training.get("return") is None:
         training["return"] = _weights_return(training["frames"], training.get("evals", []), None)
     return {**card, "training": training}
@@ -712,11 +718,12 @@ def resume(carry: str | Path, out: str | Path | None = None, steps: int | None =
 
 
 def export(out: str | Path, install: bool = False, weights_dir: str | Path | None = None,
-           step: int | None = None) -> Path:
+           step: int | None = None, name: str | None = None) -> Path:
     """Export the actor of the run in ``out`` to safetensors (and install it in the package).
 
     ``step``: the snapshot a checkpoint of that step left in ``out/actors/`` instead of the
-    latest checkpoint.
+    latest checkpoint. ``name``: install it under another name than its task's (one of
+    :data:`INSTALL_NAMES`: an actor another expert uses, such as AntMaze's steered ant).
     """
     from pagar_bench.experts.locomotion import WEIGHTS_DIR, MLPActor
     from pagar_bench.files import load_json_limited
@@ -727,14 +734,19 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
         raise PagarBenchError(f"{out}: no checkpoint to export; train first (train --out {out})")
     state = load_json_limited(ckpt / "state.json")
     config = _saved_config(out, ckpt, state)
-    name = config.task_name().lower()
+    own = config.task_name().lower()
+    if name is not None and INSTALL_NAMES.get(name) != own:
+        raise PagarBenchError(f"--as {name}: an actor of {config.task} installs as {own} or as one of "
+                              f"{', '.join(n for n, task in INSTALL_NAMES.items() if task == own) or 'nothing else'}")
+    if name is not None and not install:
+        raise PagarBenchError("--as names the installed file: give --install with it")
     if step is None:
         model = algo_class(config.algo()).load(ckpt / "model.zip", device="cpu")
         result_path = out / "result.json"
         result = load_json_limited(result_path) if result_path.is_file() else None
         if result is not None and result["frames"] != model.num_timesteps:
             result = None  # a result of an earlier, shorter run: this checkpoint is newer
-        path = _export_card(model, out / f"{name}.safetensors",
+        path = _export_card(model, out / f"{own}.safetensors",
                             _card(config, out, int(model.num_timesteps), state["evals"], state["wall_s"], result,
                                   state.get("obs_dims")),
                             config)
@@ -750,11 +762,12 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
 
         dest = Path(weights_dir or WEIGHTS_DIR)
         dest.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(path, dest / f"{name}.safetensors")
+        installed = name or own
+        shutil.copyfile(path, dest / f"{installed}.safetensors")
         if step is None:
             card = load_json_limited(path.with_suffix(".json"))
-        write_json_atomic(dest / f"{name}.json", installed_card(card, config, out, step))
-        path = dest / f"{name}.safetensors"
+        write_json_atomic(dest / f"{installed}.json", installed_card(card, config, out, step, name))
+        path = dest / f"{installed}.safetensors"
     return path
 
 
@@ -857,6 +870,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--install", action="store_true", help="copy into pagar_bench/experts/weights/")
     e.add_argument("--step", type=int, default=None,
                    help="export the actor a checkpoint of this step left in OUT/actors/ (default: the latest)")
+    e.add_argument("--as", dest="name", default=None, choices=sorted(INSTALL_NAMES),
+                   help="install under this name (antmaze-ant: the Ant actor AntMaze's planner steers)")
     r = sub.add_parser("resume", help="go on with a carried run (carry/NAME) with its own settings")
     r.add_argument("carry", type=Path)
     r.add_argument("--out", type=Path, default=None, help="run folder (default runs/experts/NAME)")
@@ -883,7 +898,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "snapshots":
             snapshots(args.out, episodes=args.episodes)
         else:
-            print(export(args.out, install=args.install, step=args.step))
+            print(export(args.out, install=args.install, step=args.step, name=args.name))
     except PagarBenchError as err:
         # one line, exit 2: the convention of pagar_bench.cli
         print(f"pagar-bench: error: {err}", file=sys.stderr)
