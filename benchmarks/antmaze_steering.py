@@ -57,7 +57,8 @@ def measure(actor_path: Path, episodes: int, clearance: float, turn_rate: float 
             "ant_training_step": int(step[1]) if step else None,
             "ant_card_final_eval": expert.card.get("training", {}).get("evals", [{}])[-1].get("mean_return"),
             "episodes": episodes, "clearance": clearance, "turn_rate": turn_rate,
-            "unstick_noise": unstick_noise, "success_rate": float(np.mean(successes)),
+            "unstick_noise": unstick_noise, "still_speed": expert.still_speed, "still_steps": expert.still_steps,
+            "success_rate": float(np.mean(successes)),
             "mean_length": float(np.mean(lengths)), "flipped": int(np.sum(flipped)),
             "failed_not_flipped": int(np.sum(~np.array(successes) & ~np.array(flipped))),
             "seconds": round(time.perf_counter() - start, 1)}
@@ -73,6 +74,14 @@ def turn_rate(text: str) -> float | None:
     return value
 
 
+def noise_std(text: str) -> float:
+    """``--unstick-noise`` values: a standard deviation, at least 0."""
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"a noise standard deviation is at least 0, got {text}")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
     from pagar_bench.files import load_json_limited, write_json_atomic
     from pagar_bench.provenance import git_commit
@@ -85,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--turn-rate", nargs="+", type=turn_rate, default=[0.1],
                         help="the most the commanded heading turns per step (radians; 'none': no limit); "
                              "several: each is played")
-    parser.add_argument("--unstick-noise", nargs="+", type=float, default=[0.5],
+    parser.add_argument("--unstick-noise", nargs="+", type=noise_std, default=[0.5],
                         help="noise on a standing ant's action (0: none); several: each is played")
     args = parser.parse_args(argv)
     actors = [p.resolve() for p in args.actors] or sorted(

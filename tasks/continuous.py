@@ -243,7 +243,8 @@ def continuous_specs() -> list[TaskSpec]:
         # antmaze-ant snapshot of the Ant run where shipped, else PAGAR/Ant-v0's expert)
         _goal_spec("PAGAR/AntMaze-UMaze-v0", make_ant_maze, "AntMaze_UMaze-v5",
                    "ant's torso within 0.45 of the goal (episode ends there)", 700, "antmaze-waypoints", 5_000_000,
-                   ENDS_AT_GOAL + "expert: the maze planner steering PAGAR/Ant-v0's expert, "),
+                   ENDS_AT_GOAL + "expert: the maze planner steering an Ant actor (antmaze-ant where "
+                   "shipped, else PAGAR/Ant-v0's expert), "),
         _goal_spec("PAGAR/FetchPush-v0", make_fetch_push, "FetchPush-v4",
                    "block within 0.05 of the goal at episode end", 50, "fetchpush-controller", 2_000_000),
     ]

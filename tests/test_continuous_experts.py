@@ -159,6 +159,19 @@ def test_turning_the_ants_observation_is_the_observation_of_the_turned_ant():
         ant_observation_turned(np.zeros(27), 0.0)
 
 
+def test_a_turned_ant_observation_does_not_care_which_turn_of_the_heading_it_is_given():
+    from pagar_bench.experts.continuous import ant_observation_turned
+
+    obs = np.random.default_rng(1).normal(size=105)
+    obs[1:5] = [np.cos(1.4), 0.0, 0.0, np.sin(1.4)]  # an ant facing 2.8 rad
+    for angle in (2.8, -3.0, 3.1, 0.5):
+        turned = ant_observation_turned(obs, angle)
+        np.testing.assert_allclose(ant_observation_turned(obs, angle + 2 * np.pi), turned, atol=1e-6)
+        np.testing.assert_allclose(ant_observation_turned(obs, angle - 2 * np.pi), turned, atol=1e-6)
+        assert turned[1] >= 0  # w >= 0: the hemisphere the actor was trained on
+    np.testing.assert_allclose(ant_observation_turned(obs, 2.8)[1:5], [1.0, 0.0, 0.0, 0.0], atol=1e-6)
+
+
 def _save_ant_actor(folder, weight):
     """A hand-made Ant actor (105 -> 8, tanh of ``weight @ obs``) beside its card, in ``folder``."""
     import hashlib
@@ -188,26 +201,33 @@ def test_antmaze_expert_steers_the_shipped_ant_actor_toward_the_planners_target(
     actor, _ = MLPActor.load(tmp_path / "ant.safetensors")
     with pytest.raises(PagarBenchError, match="turn_rate"):
         AntMazeWaypoints(env, weights_dir=tmp_path, turn_rate=0.0)
-    for episode in range(2):
-        obs, _ = env.reset(seed=eval_seeds(2)[episode])
-        sent = []
-        for step in range(4):
-            ant = expert._base.ant_env
-            own = np.asarray(ant._get_obs())[2:]
-            np.testing.assert_allclose(own, obs[4:], atol=1e-6)  # the flat observation's ant part
-            delta = expert.target() - expert.position()
-            assert expert.direction() == pytest.approx(np.arctan2(delta[1], delta[0]))
-            assert expert.torso_height() == ant.data.qpos[2] > 0.3  # upright, a few steps in
-            action = expert(obs)
-            if step == 0:  # a new episode (the second one too) starts on the target's direction
-                assert expert.heading() == pytest.approx(expert.direction())
-            else:  # then the heading turns toward it at most turn_rate per step
-                turned = (expert.direction() - sent[-1] + np.pi) % (2 * np.pi) - np.pi
-                assert expert.heading() - sent[-1] == pytest.approx(np.clip(turned, -0.1, 0.1))
-            sent.append(expert.heading())
-            np.testing.assert_allclose(action, actor(ant_observation_turned(own, expert.heading())), atol=1e-6)
-            assert env.action_space.contains(action)
-            obs, *_ = env.step(action)
+    obs, _ = env.reset(seed=eval_seeds(1)[0])
+    far = expert.direction() + 2.0  # from the 2nd call on the target lies 2 rad off: the limit binds
+    sent = []
+    for step in range(4):
+        ant = expert._base.ant_env
+        own = np.asarray(ant._get_obs())[2:]
+        np.testing.assert_allclose(own, obs[4:], atol=1e-6)  # the flat observation's ant part
+        delta = expert.target() - expert.position()
+        assert AntMazeWaypoints.direction(expert) == pytest.approx(np.arctan2(delta[1], delta[0]))
+        assert expert.torso_height() == ant.data.qpos[2] > 0.3  # upright, a few steps in
+        if step == 1:
+            expert.direction = lambda: far  # instance attribute: shadows the method
+        action = expert(obs)
+        np.testing.assert_array_equal(expert(obs), action)  # called again on the same state: no second turn
+        sent.append(expert.heading())
+        np.testing.assert_allclose(action, actor(ant_observation_turned(own, expert.heading())), atol=1e-6)
+        assert env.action_space.contains(action)
+        obs, *_ = env.step(action)
+    assert sent[0] == pytest.approx(far - 2.0)  # an episode starts on the target's direction
+    np.testing.assert_allclose(np.diff(sent), 0.1, atol=1e-9)  # then turns 0.1 a step toward it
+    # a new episode, after a one-call one, starts on the target's direction again, whatever was sent last
+    for seed in eval_seeds(3)[1:]:
+        env.reset(seed=seed)
+        expert.direction = lambda: sent[-1] + 1.0
+        expert(None)
+        assert expert.heading() == pytest.approx(sent[-1] + 1.0)
+        sent.append(expert.heading())
 
 
 def test_antmaze_expert_shakes_a_standing_ant_with_noise_seeded_per_episode(tmp_path):
@@ -216,19 +236,26 @@ def test_antmaze_expert_shakes_a_standing_ant_with_noise_seeded_per_episode(tmp_
     _save_ant_actor(tmp_path, np.zeros((8, 105)))  # acts 0 always: the ant stands still
     env = gym.make("PAGAR/AntMaze-UMaze-v0")
     expert = AntMazeWaypoints(env, weights_dir=tmp_path, still_speed=0.2, still_steps=5, unstick_noise=0.5)
-    episodes = []
-    for seed in eval_seeds(1) * 2:  # the same episode twice: the noise starts afresh with each
+    episodes, speeds = [], []
+    for run, seed in enumerate(eval_seeds(1) * 3):  # the same episode 3 times, the last by a fresh expert
+        if run == 2:
+            expert = AntMazeWaypoints(env, weights_dir=tmp_path, still_speed=0.2, still_steps=5, unstick_noise=0.5)
         obs, _ = env.reset(seed=seed)
         actions = []
         for _ in range(12):
+            speeds.append(np.linalg.norm(expert._base.ant_env.data.qvel[:2]))
             actions.append(expert(obs))
             obs, *_ = env.step(actions[-1])
         episodes.append(np.array(actions))
-    first, again = episodes
-    np.testing.assert_array_equal(first, again)
-    # standing at reset: still for steps 1-4, noise from the 5th, none again once it moves
-    assert np.all(first[:4] == 0) and np.abs(first[4]).max() > 0.1
-    assert any(np.all(action == 0) for action in first[5:])
+    first, again, fresh = episodes
+    np.testing.assert_array_equal(first, again)  # the noise starts afresh with each episode
+    np.testing.assert_array_equal(first, fresh)  # and in any instance (any process)
+    still, noisy = 0, []
+    for speed in speeds[:12]:  # noise on exactly the calls after 5 still ones in a row
+        still = 0 if speed >= 0.2 else still + 1
+        noisy.append(still >= 5)
+    assert noisy[:4] == [False] * 4 and noisy[4] and not all(noisy)  # the ant moves, the noise stops
+    assert [bool(np.any(a != 0)) for a in first] == noisy
     assert np.all(np.abs(first) <= 1.0)
     with pytest.raises(PagarBenchError, match="still_steps"):
         AntMazeWaypoints(env, weights_dir=tmp_path, still_steps=0)

@@ -148,7 +148,7 @@ def test_antmaze_expert_waits_for_the_ant_expert_and_says_so(tmp_path, monkeypat
 
     monkeypatch.setattr(locomotion, "WEIGHTS_DIR", tmp_path)  # no Ant expert shipped
     task = spec("PAGAR/AntMaze-UMaze-v0")
-    assert task.expert == "antmaze-waypoints" and "PAGAR/Ant-v0's expert" in task.description
+    assert task.expert == "antmaze-waypoints" and "else PAGAR/Ant-v0's expert" in task.description
     assert not expert_available(task)
     with pytest.raises(ExpertNotTrainedError, match="AntMaze's expert steers the Ant expert, and PAGAR/Ant-v0 has no "
                                                     "trained expert yet.*train_locomotion train --task PAGAR/Ant-v0"):
@@ -743,9 +743,11 @@ def test_actor_card_with_an_unknown_squash_is_refused(tmp_path):
         MLPActor.load(path)
 
 
-def test_an_ant_snapshot_installed_as_antmaze_ant_is_the_one_antmaze_steers(tmp_path, capsys):
+def test_an_ant_snapshot_installed_as_antmaze_ant_is_the_one_antmaze_steers(tmp_path, capsys, monkeypatch):
+    import pagar_bench.experts.locomotion as locomotion
+    from pagar_bench.demos import expert_fingerprint
     from pagar_bench.experts.continuous import AntMazeWaypoints
-    from pagar_bench.experts.train_locomotion import main
+    from pagar_bench.experts.train_locomotion import INSTALL_NAMES, main
 
     out, weights = tmp_path / "run", tmp_path / "weights"
     train(LocomotionTrainConfig(task="PAGAR/Ant-v0", steps=120, checkpoint_every=60, log_every=60,
@@ -753,7 +755,12 @@ def test_an_ant_snapshot_installed_as_antmaze_ant_is_the_one_antmaze_steers(tmp_
     export(out, install=True, weights_dir=weights)
     env = gym.make("PAGAR/AntMaze-UMaze-v0")
     assert AntMazeWaypoints(env, weights_dir=weights).card["training"]["frames"] == 120  # the Ant expert
+    monkeypatch.setattr(locomotion, "WEIGHTS_DIR", weights)  # these are the package's weights now
+    antmaze = spec("PAGAR/AntMaze-UMaze-v0")
+    before, ant_before = expert_fingerprint(antmaze), expert_fingerprint(spec("PAGAR/Ant-v0"))
     installed = export(out, install=True, weights_dir=weights, step=60, name="antmaze-ant")
+    assert expert_fingerprint(antmaze) != before  # AntMaze's cached demos follow the actor it steers
+    assert expert_fingerprint(spec("PAGAR/Ant-v0")) == ant_before  # Ant's do not
     assert installed == weights / "antmaze-ant.safetensors"
     card = json.loads(installed.with_suffix(".json").read_text())
     assert card["training"]["export_command"].endswith(f"export {out} --install --step 60 --as antmaze-ant")
@@ -761,8 +768,12 @@ def test_an_ant_snapshot_installed_as_antmaze_ant_is_the_one_antmaze_steers(tmp_
     assert json.loads((weights / "ant.json").read_text())["training"]["frames"] == 120  # Ant's expert unchanged
     with pytest.raises(PagarBenchError, match="give --install with it"):
         export(out, step=60, name="antmaze-ant")
-    with pytest.raises(PagarBenchError, match="installs as ant or as one of antmaze-ant"):
+    with pytest.raises(PagarBenchError, match="--as hopper: an actor installs under its task's name or as antmaze-ant"):
         export(out, install=True, weights_dir=weights, name="hopper")
+    monkeypatch.setitem(INSTALL_NAMES, "hopper-twin", "hopper")  # a name for another task's actors
+    with pytest.raises(PagarBenchError, match="--as hopper-twin is for an actor of a hopper run; .* is a "
+                                              "PAGAR/Ant-v0 run \\(it installs as ant without --as\\)"):
+        export(out, install=True, weights_dir=weights, name="hopper-twin")
     with pytest.raises(SystemExit):  # argparse: not a choice
         main(["export", str(out), "--as", "walker2d"])
     assert "invalid choice: 'walker2d'" in capsys.readouterr().err

@@ -20,7 +20,7 @@ EXPERTS: dict[str, str] = {
     "minigrid-planner": "pagar_bench.experts.minigrid:MiniGridPlanner",
     "pendulum-controller": "pagar_bench.experts.continuous:PendulumController",
     "pointmaze-waypoints": "pagar_bench.experts.continuous:PointMazeWaypoints",
-    "antmaze-waypoints": "pagar_bench.experts.continuous:AntMazeWaypoints",  # steers the Ant expert
+    "antmaze-waypoints": "pagar_bench.experts.continuous:AntMazeWaypoints",  # steers an Ant actor
     "fetchreach-controller": "pagar_bench.experts.continuous:FetchReachController",
     "fetchpush-controller": "pagar_bench.experts.continuous:FetchPushController",
     # trained experts (TQC; SAC for Ant, ARS for Swimmer), shipped as safetensors in weights/; see experts/locomotion.py

@@ -1,10 +1,12 @@
 """Scripted experts of the continuous family: InvertedPendulum, PointMaze, FetchReach, FetchPush,
-and AntMaze's (a waypoint planner steering the trained Ant expert).
+and AntMaze's (a waypoint planner steering a trained Ant actor).
 
 Each is built on one env instance and reads the env's true state (``env.unwrapped``) on
-every call, never its own memory of earlier calls: an expert is a function of the current
-state, so it is correct after any ``reset`` (new episode, new goal) and after someone else
-has acted in between (the demo recorder's noisy steps).
+every call: an expert is a function of the current state, so it is correct after any
+``reset`` (new episode, new goal) and after someone else has acted in between (the demo
+recorder's noisy steps). One exception: AntMaze's also remembers the heading it last sent
+the ant and how long the ant has stood still (:class:`AntMazeWaypoints` says how it tells a
+new episode and what a call out of turn does).
 """
 
 from __future__ import annotations
@@ -271,13 +273,17 @@ def ant_observation_turned(obs: np.ndarray, angle: float) -> np.ndarray:
 
     Flat ground does not care which way the ant faces, so a policy trained to run along +x,
     fed the ant turned by ``-angle``, runs along ``angle``: the forward-running expert
-    becomes one that runs in any commanded direction.
+    becomes one that runs in any commanded direction. The turned quaternion is given with
+    w >= 0 (``angle`` and ``angle + 2 pi`` turn alike): a heading wrapped to (-pi, pi] would
+    otherwise hand the actor a sign it never saw, and AntMaze's expert does wrap its heading.
     """
     o = np.array(obs, dtype=np.float64)
     if o.shape != (105,):
         raise PagarBenchError(f"an Ant-v5 observation has 105 entries, got shape {o.shape}")
     c, s = np.cos(angle), np.sin(angle)
     o[1:5] = _quaternion_product(np.array([np.cos(angle / 2), 0.0, 0.0, -np.sin(angle / 2)]), o[1:5])
+    if o[1] < 0:  # q and -q are one orientation; the actor only ever saw w >= 0 (an ant near upright, facing +x)
+        o[1:5] = -o[1:5]
     # vectors whose x, y turn: the torso's linear velocity, then torque and force of 13 bodies
     vectors = np.concatenate([o[13:16][None], o[27:].reshape(26, 3)])
     x, y = vectors[:, 0].copy(), vectors[:, 1].copy()
@@ -300,16 +306,24 @@ class AntMazeWaypoints(MazeWaypoints):
     bounds over or stops dead (a standing pose its deterministic action holds). So the
     command turns gradually, and an ant that has stood still (torso slower than
     ``still_speed``) for ``still_steps`` steps gets Gaussian noise (``unstick_noise``) on its
-    action until it moves again; the noise is seeded afresh each episode, so the expert stays
-    deterministic. With the first shipped Ant actor on 100 held-out seeds
-    (``benchmarks/antmaze_steering.py``), turning gradually took the success rate from 0.35
-    to 0.61, and the noise on a standing ant took it to 0.72. AntMaze's ant is Ant-v5's (same
+    action until it moves again. With the 250k-step Ant actor on 100 held-out seeds
+    (``benchmarks/antmaze_steering.py``, ``benchmarks/results/antmaze_steering.json``) the
+    noise is what counts (success 0.70-0.71 without it, 0.78-0.80 with it); the turn limit
+    made no difference there once the turned quaternion kept its sign
+    (:func:`ant_observation_turned`). Before that fix (commit e83b72a's rows) the limit had
+    taken success from 0.35 to 0.61: it kept the heading from jumping across +-pi, where the
+    sign flipped. AntMaze's ant is Ant-v5's (same
     model, gears, frame skip and 105-entry observation), so the actor takes it unchanged.
     It has no expert before the Ant one is shipped:
     :class:`~pagar_bench.experts.locomotion.ExpertNotTrainedError` names its training command.
 
-    A new episode is told by the simulation clock going back (``reset`` zeroes it), so the
-    expert stays a plain ``obs -> action`` callable.
+    It stays a plain ``obs -> action`` callable, called once per step: a call at the same
+    simulation time and state as the last one returns the same action (nothing turns or
+    counts twice); a call at an earlier or equal time in another state starts a new episode
+    (``reset`` zeroes the clock); a later call goes on from the heading it last sent, even
+    when someone else acted in between (the demo recorder's noisy steps). The noise is drawn
+    from a generator seeded with 0 at each new episode, so the same episode gets the same
+    actions in any process.
 
     Args:
         env: an AntMaze env (any wrapping).
@@ -339,7 +353,7 @@ class AntMazeWaypoints(MazeWaypoints):
         self.turn_rate = turn_rate
         self.still_speed, self.still_steps, self.unstick_noise = float(still_speed), int(still_steps), unstick_noise
         self._heading: float | None = None  # the commanded heading; None: a new episode
-        self._clock = np.inf
+        self._last: tuple[float, bytes, np.ndarray] | None = None  # (time, qpos, action) of the last call
         self._still = 0  # steps the ant has stood still
         self._rng = np.random.default_rng(0)
         try:
@@ -347,7 +361,8 @@ class AntMazeWaypoints(MazeWaypoints):
         except ExpertNotTrainedError as err:
             raise ExpertNotTrainedError(f"AntMaze's expert steers the Ant expert, and {err}") from None
         if self.actor.obs_dim != 105:
-            raise PagarBenchError(f"the Ant expert takes {self.actor.obs_dim} observations; AntMaze's ant gives 105")
+            raise PagarBenchError(f"{self._steered(weights_dir).NAME}.safetensors takes {self.actor.obs_dim} "
+                                  "observations; AntMaze's ant gives 105")
 
     @staticmethod
     def _steered(weights_dir: Any = None) -> type:
@@ -383,29 +398,33 @@ class AntMazeWaypoints(MazeWaypoints):
         return self._heading
 
     def _turn_heading(self) -> float:
-        ant = self._body()
-        if ant.data.time < self._clock:  # the clock went back: a new episode
-            self._heading, self._still, self._rng = None, 0, np.random.default_rng(0)
-        self._clock = float(ant.data.time)
         want = self.direction()
         if self._heading is None or self.turn_rate is None:
             self._heading = want
         else:
             delta = (want - self._heading + np.pi) % (2 * np.pi) - np.pi
-            self._heading += float(np.clip(delta, -self.turn_rate, self.turn_rate))
+            turned = self._heading + float(np.clip(delta, -self.turn_rate, self.turn_rate))
+            self._heading = float((turned + np.pi) % (2 * np.pi) - np.pi)
         return self._heading
 
     def __call__(self, obs: Any) -> np.ndarray:
+        ant = self._body()
+        now, qpos = float(ant.data.time), ant.data.qpos.tobytes()
+        if self._last is not None and now == self._last[0] and qpos == self._last[1]:
+            return self._last[2].copy()  # called again on the same state
+        if self._last is None or now <= self._last[0]:  # the clock went back: a new episode
+            self._heading, self._still, self._rng = None, 0, np.random.default_rng(0)
         heading = self._turn_heading()
         # AntMaze's ant env keeps x, y in its observation (the maze's achieved goal); Ant-v5's does not
-        ant = self._body()
         own = np.asarray(ant._get_obs(), dtype=np.float64)[2:]
         action = self.actor(ant_observation_turned(own, heading))
         moving = np.linalg.norm(ant.data.qvel[:2]) >= self.still_speed
         self._still = 0 if moving else self._still + 1
         if self._still >= self.still_steps and self.unstick_noise > 0:
             action = action + self.unstick_noise * self._rng.standard_normal(np.shape(action))
-        return _box_clip(self.action_space, action)
+        action = _box_clip(self.action_space, action)
+        self._last = (now, qpos, action)
+        return action.copy()
 
 
 class FetchReachController:

@@ -735,9 +735,11 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
     state = load_json_limited(ckpt / "state.json")
     config = _saved_config(out, ckpt, state)
     own = config.task_name().lower()
-    if name is not None and INSTALL_NAMES.get(name) != own:
-        raise PagarBenchError(f"--as {name}: an actor of {config.task} installs as {own} or as one of "
-                              f"{', '.join(n for n, task in INSTALL_NAMES.items() if task == own) or 'nothing else'}")
+    if name is not None and name not in INSTALL_NAMES:
+        raise PagarBenchError(f"--as {name}: an actor installs under its task's name or as {', '.join(INSTALL_NAMES)}")
+    if name is not None and INSTALL_NAMES[name] != own:
+        raise PagarBenchError(f"--as {name} is for an actor of a {INSTALL_NAMES[name]} run; {out} is a "
+                              f"{config.task} run (it installs as {own} without --as)")
     if name is not None and not install:
         raise PagarBenchError("--as names the installed file: give --install with it")
     if step is None:
