@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run", type=Path, default=ROOT / "runs" / "experts" / "ant")
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--clearance", type=float, default=1.0)
-    parser.add_argument("--turn-rate", nargs="+", type=turn_rate, default=[0.1],
+    parser.add_argument("--turn-rate", nargs="+", type=turn_rate, default=[None],
                         help="the most the commanded heading turns per step (radians; 'none': no limit); "
                              "several: each is played")
     parser.add_argument("--unstick-noise", nargs="+", type=noise_std, default=[0.5],

@@ -221,6 +221,13 @@ def test_antmaze_expert_steers_the_shipped_ant_actor_toward_the_planners_target(
         obs, *_ = env.step(action)
     assert sent[0] == pytest.approx(far - 2.0)  # an episode starts on the target's direction
     np.testing.assert_allclose(np.diff(sent), 0.1, atol=1e-9)  # then turns 0.1 a step toward it
+    unlimited = AntMazeWaypoints(env, weights_dir=tmp_path)  # the default: no turn limit
+    assert unlimited.turn_rate is None
+    unlimited(obs)
+    unlimited.direction = lambda: far + 1.0
+    env.step(np.zeros(8))
+    unlimited(obs)
+    assert unlimited.heading() == pytest.approx(far + 1.0)  # sent the target's way at once
     # a new episode, after a one-call one, starts on the target's direction again, whatever was sent last
     for seed in eval_seeds(3)[1:]:
         env.reset(seed=seed)

@@ -299,20 +299,18 @@ class AntMazeWaypoints(MazeWaypoints):
     antmaze-ant``), else the Ant locomotion expert (``PAGAR/Ant-v0``'s).
 
     Every call: the :class:`MazeWaypoints` target and the direction from the ant's torso to
-    it; the commanded heading turns toward that direction by at most ``turn_rate`` per step
-    (it starts each episode on it); the ant's own Ant-v5 observation turned by minus the
-    heading (:func:`ant_observation_turned`), so the forward-running actor runs along it.
-    The actor never learnt to turn: told to run at a right angle to its speed, it often
-    bounds over or stops dead (a standing pose its deterministic action holds). So the
-    command turns gradually, and an ant that has stood still (torso slower than
-    ``still_speed``) for ``still_steps`` steps gets Gaussian noise (``unstick_noise``) on its
-    action until it moves again. With the 250k-step Ant actor on 100 held-out seeds
+    it, the commanded heading (that direction, or with ``turn_rate`` a heading that turns
+    toward it by at most that much per step, starting each episode on it); the ant's own
+    Ant-v5 observation turned by minus the heading (:func:`ant_observation_turned`), so the
+    forward-running actor runs along it. The actor never learnt to stand still: in some poses
+    its deterministic action holds the ant standing, so an ant that has stood still (torso
+    slower than ``still_speed``) for ``still_steps`` steps gets Gaussian noise
+    (``unstick_noise``) on its action until it moves again. On 100 held-out seeds
     (``benchmarks/antmaze_steering.py``, ``benchmarks/results/antmaze_steering.json``) the
-    noise is what counts (success 0.70-0.71 without it, 0.78-0.80 with it); the turn limit
-    made no difference there once the turned quaternion kept its sign
-    (:func:`ant_observation_turned`). Before that fix (commit e83b72a's rows) the limit had
-    taken success from 0.35 to 0.61: it kept the heading from jumping across +-pi, where the
-    sign flipped. AntMaze's ant is Ant-v5's (same
+    noise took the 250k-step Ant actor from 0.70 to 0.80 and the 350k one from 0.51 to 0.77;
+    a turn limit of 0.1 rad a step did not help either (0.78 and 0.64), so it is off by
+    default. It had helped before the turned quaternion kept its sign (commit e83b72a's
+    rows: 0.35 to 0.61), by keeping the heading from jumping across +-pi. AntMaze's ant is Ant-v5's (same
     model, gears, frame skip and 105-entry observation), so the actor takes it unchanged.
     It has no expert before the Ant one is shipped:
     :class:`~pagar_bench.experts.locomotion.ExpertNotTrainedError` names its training command.
@@ -330,8 +328,8 @@ class AntMazeWaypoints(MazeWaypoints):
         clearance: distance (metres) a straight run keeps from wall cells: the ant's legs
             reach about 0.6 from its torso.
         weights_dir: where the Ant actors are read (default: the package's weights).
-        turn_rate: the most the commanded heading turns in one step (radians); ``None``:
-            the heading is the target's direction at once.
+        turn_rate: the most the commanded heading turns in one step (radians); ``None``
+            (default): the heading is the target's direction at once.
         still_speed, still_steps, unstick_noise: when an ant counts as standing still (m/s of
             its torso's horizontal speed, for that many steps) and the standard deviation of
             the noise that moves it; ``unstick_noise=0`` turns this off.
@@ -340,7 +338,7 @@ class AntMazeWaypoints(MazeWaypoints):
     BODY = "ant_env"
 
     def __init__(self, env: gym.Env, clearance: float = 1.0, weights_dir: Any = None,
-                 turn_rate: float | None = 0.1, still_speed: float = 0.2, still_steps: int = 10,
+                 turn_rate: float | None = None, still_speed: float = 0.2, still_steps: int = 10,
                  unstick_noise: float = 0.5):
         from pagar_bench.experts.locomotion import ExpertNotTrainedError
 
