@@ -257,6 +257,11 @@ class PointMazeWaypoints(MazeWaypoints):
         return _box_clip(self.action_space, _saturate(force))
 
 
+def _wrapped(angle: float) -> float:
+    """``angle`` (radians) brought into [-pi, pi)."""
+    return float((angle + np.pi) % (2 * np.pi) - np.pi)
+
+
 def _quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of quaternions (w, x, y, z), MuJoCo's order."""
     w1, x1, y1, z1 = a
@@ -354,12 +359,13 @@ class AntMazeWaypoints(MazeWaypoints):
         self._last: tuple[float, bytes, np.ndarray] | None = None  # (time, qpos, action) of the last call
         self._still = 0  # steps the ant has stood still
         self._rng = np.random.default_rng(0)
+        steered = self._steered(weights_dir)
         try:
-            self.actor, self.card = self.load_actor(weights_dir)
+            self.actor, self.card = steered.load_actor(weights_dir)
         except ExpertNotTrainedError as err:
             raise ExpertNotTrainedError(f"AntMaze's expert steers the Ant expert, and {err}") from None
         if self.actor.obs_dim != 105:
-            raise PagarBenchError(f"{self._steered(weights_dir).NAME}.safetensors takes {self.actor.obs_dim} "
+            raise PagarBenchError(f"{steered.NAME}.safetensors takes {self.actor.obs_dim} "
                                   "observations; AntMaze's ant gives 105")
 
     @staticmethod
@@ -368,11 +374,6 @@ class AntMazeWaypoints(MazeWaypoints):
         from pagar_bench.experts.locomotion import AntExpert, SteeredAnt
 
         return SteeredAnt if SteeredAnt.weights_path(weights_dir).is_file() else AntExpert
-
-    @classmethod
-    def load_actor(cls, weights_dir: Any = None) -> tuple[Any, dict]:
-        """The Ant actor this expert steers and its card."""
-        return cls._steered(weights_dir).load_actor(weights_dir)
 
     @classmethod
     def available(cls) -> bool:
@@ -400,9 +401,8 @@ class AntMazeWaypoints(MazeWaypoints):
         if self._heading is None or self.turn_rate is None:
             self._heading = want
         else:
-            delta = (want - self._heading + np.pi) % (2 * np.pi) - np.pi
-            turned = self._heading + float(np.clip(delta, -self.turn_rate, self.turn_rate))
-            self._heading = float((turned + np.pi) % (2 * np.pi) - np.pi)
+            delta = _wrapped(want - self._heading)
+            self._heading = _wrapped(self._heading + float(np.clip(delta, -self.turn_rate, self.turn_rate)))
         return self._heading
 
     def __call__(self, obs: Any) -> np.ndarray:

@@ -83,6 +83,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from pagar_bench.errors import PagarBenchError
+from pagar_bench.experts.locomotion import AntExpert, SteeredAnt
 
 # task name -> its algorithm's keyword arguments: for TQC and SAC, beyond rl-zoo's MuJoCo block
 # (see the module docstring)
@@ -115,7 +116,7 @@ ALGOS: dict[str, tuple[str, dict[str, Any], str]] = {
 }
 CHECKPOINT = "checkpoint"
 # other names an exported actor installs under (``export --as``) -> the task it was trained on
-INSTALL_NAMES: dict[str, str] = {"antmaze-ant": "ant"}  # locomotion.SteeredAnt: AntMaze's planner steers it
+INSTALL_NAMES: dict[str, str] = {SteeredAnt.NAME: AntExpert.NAME}  # AntMaze's planner steers SteeredAnt
 
 
 def algo_class(algo: str) -> type:
