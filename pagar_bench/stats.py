@@ -270,19 +270,16 @@ def curve_at_fractions(record: dict[str, Any], key: str = "success_rate",
 
 
 def record_suite(record: dict[str, Any]) -> str:
-    """The suite a run belongs to (its task at its exact budget; ``custom`` otherwise)."""
-    return board_key(record)[0]
+    """The suite a run belongs to: its task at its exact budget, made with the suite's
+    settings (:func:`pagar_bench.sweep.record_suite`); ``custom`` otherwise."""
+    from pagar_bench.sweep import record_suite as suite_of_record
+
+    return suite_of_record(record)
 
 
 def board_key(record: dict[str, Any]) -> tuple[str, int, str]:
     """(suite, demonstrations, quality): the leaderboard a run is compared on."""
-    from pagar_bench.tasks import spec
-    from pagar_bench.tasks.suites import suite_of
-
-    demo_task = record["run"].get("demo_task")
-    return (suite_of(record["task"], record["run"]["frames"], spec(demo_task).id if demo_task else None),
-            record["demos"]["episodes"],
-            record["run"].get("demo_quality", "optimal"))
+    return record_suite(record), record["demos"]["episodes"], record["run"].get("demo_quality", "optimal")
 
 
 def _seed_list(seeds: Iterable[int]) -> str:

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import os
 import re
@@ -248,6 +249,40 @@ def _learner_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any,
 def _describe_diff(diff: dict[str, tuple[Any, Any]]) -> str:
     """``key=recorded (this sweep: wanted), ...`` for a settings diff."""
     return ", ".join(f"{k}={have!r} (this sweep: {want!r})" for k, (have, want) in diff.items())
+
+
+def record_suite(record: dict[str, Any]) -> str:
+    """The suite whose protocol a run record follows, else ``custom``: the first suite that
+    lists its task at exactly its frame budget and source of demonstrations
+    (:func:`~pagar_bench.tasks.suites.suites_of`) and whose cell for it (its algorithm,
+    demonstrations and seed) the run was made with: the same evaluation schedule and
+    demonstrations and, for our algorithms, the same overrides and learner settings, the
+    check :func:`plan` makes before it counts a record as a finished cell. A run with one
+    of them changed is another experiment: it is ranked on the ``custom`` board, not
+    beside the suite's runs. An algorithm of somebody else's (``pagar-bench submit``)
+    follows the protocol when its evaluation and demonstrations do."""
+    key = json.dumps([record["run"], record.get("learner_config")], sort_keys=True, default=str)
+    return _record_suite(key, record["task"], record["run"].get("demo_task"))
+
+
+@functools.lru_cache(maxsize=4096)
+def _record_suite(key: str, task: str, demo_task: str | None) -> str:
+    from pagar_bench.algorithms import ALGORITHMS
+    from pagar_bench.tasks import spec
+    from pagar_bench.tasks.suites import CUSTOM, SUITES, suites_of
+
+    run, learner_config = json.loads(key)
+    ours = run["algo"] in ALGORITHMS
+    for name in suites_of(spec(task).id, run["frames"], spec(demo_task).id if demo_task else None):
+        algo = run["algo"] if ours else SUITES[name].algos[0]  # theirs: the protocol of any of ours
+        (cell,) = grid(SweepConfig(results="", suite=name, tasks=[task], algos=[algo], demos=[run["demos"]],
+                                   seeds=[run["seed"]], demo_quality=run.get("demo_quality", "optimal")))
+        diff = _settings_diff(run, cell.run)
+        if not ours:
+            diff = {k: v for k, v in diff.items() if k not in ("algo", "overrides")}
+        if not (diff or (ours and _learner_diff({"learner_config": learner_config}, cell.run))):
+            return name
+    return CUSTOM
 
 
 def _stale_checkpoint(workdir: Path, wanted: Any) -> dict[str, tuple[Any, Any]]:

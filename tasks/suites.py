@@ -7,9 +7,11 @@ and the learner settings every algorithm runs with. Algorithms, demonstration co
 seeds are only defaults: a sweep may narrow or widen them and stay in the suite.
 
 A run record does not name its suite: the publisher files a run under the first suite
-listing its task at exactly its frame budget (:func:`suite_of`), so a run made with
-``--frames`` changed, or on a task outside every suite, goes to the ``custom`` board
-instead of being compared with runs of another budget.
+that lists its task at exactly its frame budget (:func:`suites_of`) and whose settings it
+was made with (:func:`pagar_bench.sweep.record_suite`: evaluation schedule, overrides,
+learner settings). A run made with ``--frames`` or any of those changed, or on a task
+outside every suite, goes to the ``custom`` board instead of being compared with runs of
+another protocol.
 """
 
 from __future__ import annotations
@@ -179,10 +181,8 @@ def suite(name: str) -> Suite:
     return SUITES[name]
 
 
-def suite_of(task: str, frames: int, demo_task: str | None = None) -> str:
-    """The first suite that lists ``task`` with a budget of exactly ``frames`` and the same
-    source of demonstrations (``demo_task``: another task's, for transfer), else ``custom``."""
-    for s in SUITES.values():
-        if s.tasks.get(task) == frames and s.demo_tasks.get(task) == (demo_task if demo_task != task else None):
-            return s.name
-    return CUSTOM
+def suites_of(task: str, frames: int, demo_task: str | None = None) -> list[str]:
+    """The suites that list ``task`` with a budget of exactly ``frames`` and the same source
+    of demonstrations (``demo_task``: another task's, for transfer), in ``SUITES`` order."""
+    return [s.name for s in SUITES.values()
+            if s.tasks.get(task) == frames and s.demo_tasks.get(task) == (demo_task if demo_task != task else None)]

@@ -23,11 +23,7 @@ def make_record(task: str = "PAGAR/DoorKey-5x5-v0", algo: str = "gail", seed: in
     if mean_return is None:
         mean_return = 0.9 * rate
     if run is None:
-        from pagar_bench.training import RunConfig  # only here: spawned fake workers would pay for torch
-
-        run = dataclasses.asdict(RunConfig(algo=algo, task=task, demos=demos, frames=frames, seed=seed,
-                                         eval_every=max(frames // 2, 1), eval_episodes=episodes,
-                                         final_eval_episodes=episodes))
+        run = _run_settings(task, algo, seed, demos, frames, episodes)
     total = run["frames"]
     curve = [{"frames": f, "protagonist_frames": int(f * protagonist_share), "success_rate": r, "mean_return": r,
               "episodes": episodes, "ci_low": 0.0, "ci_high": 1.0, "wall_time_s": 0.1}
@@ -45,6 +41,26 @@ def make_record(task: str = "PAGAR/DoorKey-5x5-v0", algo: str = "gail", seed: in
         "eval": {}, "warnings": {}, "wall_time_s": 1.0, "peak_memory_mb": 1.0, "versions": {}, "git_commit": None,
         "host": {},
     }
+
+
+def _run_settings(task: str, algo: str, seed: int, demos: int, frames: int, episodes: int) -> dict:
+    """The run settings of a synthetic record: a suite's cell where ``task`` at ``frames``
+    is one (so the record is ranked on that suite's board), else two checkpoints of
+    ``episodes`` held-out episodes (the custom board)."""
+    from pagar_bench.algorithms import ALGORITHMS  # only here: spawned fake workers would pay for torch
+    from pagar_bench.sweep import SweepConfig, grid
+    from pagar_bench.tasks.suites import SUITES, suites_of
+    from pagar_bench.training import RunConfig
+
+    suites = suites_of(task, frames)
+    if suites:  # an algorithm of somebody else's follows the protocol of one of ours
+        ours = algo if algo in ALGORITHMS else SUITES[suites[0]].algos[0]
+        (cell,) = grid(SweepConfig(results="", suite=suites[0], tasks=[task], algos=[ours], demos=[demos],
+                                   seeds=[seed]))
+        return {**dataclasses.asdict(cell.run), "algo": algo, **({} if algo in ALGORITHMS else {"overrides": {}})}
+    return dataclasses.asdict(RunConfig(algo=algo, task=task, demos=demos, frames=frames, seed=seed,
+                                        eval_every=max(frames // 2, 1), eval_episodes=episodes,
+                                        final_eval_episodes=episodes))
 
 
 def fake_job(run: dict, artifacts: bool = True) -> dict:

@@ -159,6 +159,31 @@ def test_runs_off_a_suite_budget_go_to_the_custom_board_and_boards_split_by_demo
         ("custom", 1, "custom, 1 demonstration"), ("custom", 10, "custom, 10 demonstrations")]
 
 
+@pytest.mark.parametrize("change", [{"eval_episodes": 5}, {"final_eval_episodes": 10}, {"eval_every": 1000},
+                                    {"eval_deterministic": True}, {"demo_seed": 3}, {"overrides": {"lr": 0.01}}])
+def test_a_run_at_a_suites_budget_but_not_with_its_settings_is_ranked_on_the_custom_board(change):
+    base = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=600_000)
+    assert stats.board_key(base) == ("minigrid", 10, "optimal")
+    other = {**base, "run": {**base["run"], **change}}
+    assert stats.board_key(other) == ("custom", 10, "optimal")
+
+
+def test_a_run_made_with_other_learner_settings_than_the_suites_is_ranked_on_the_custom_board():
+    from pagar_bench.algorithms import learner_class
+    from pagar_bench.tasks import spec
+
+    base = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=600_000)
+    lr = learner_class("gail").default_config(spec("PAGAR/DoorKey-6x6-v0")).lr
+    assert stats.record_suite({**base, "learner_config": {"lr": lr}}) == "minigrid"
+    # a hyperparameter tuned by hand (or a default changed since): another experiment
+    assert stats.record_suite({**base, "learner_config": {"lr": lr * 3}}) == "custom"
+    # somebody else's algorithm (a submission) follows the protocol by its evaluation and demonstrations
+    theirs = {**base, "algo": "bc", "learner_config": {"lr": 5.0}, "run": {**base["run"], "algo": "bc",
+                                                                           "overrides": {"lr": 5.0}}}
+    assert stats.record_suite(theirs) == "minigrid"
+    assert stats.record_suite({**theirs, "run": {**theirs["run"], "final_eval_episodes": 20}}) == "custom"
+
+
 def test_same_records_same_report_byte_for_byte():
     a = stats.format_report(stats.analyse(_board_records(), reps=REPS))
     b = stats.format_report(stats.analyse(list(reversed(_board_records())), reps=REPS))

@@ -366,7 +366,7 @@ def test_run_cell_discards_a_checkpoint_it_cannot_resume_and_reuses_a_finished_r
 
 def test_transfer_cells_learn_from_another_tasks_demonstrations():
     from pagar_bench.sweep import SweepConfig, grid
-    from pagar_bench.tasks.suites import suite_of
+    from pagar_bench.tasks.suites import suites_of
 
     cells = grid(SweepConfig(results="unused", suite="minigrid-transfer", algos=["gail"], seeds=[0]))
     assert {c.run.task for c in cells} == {"PAGAR/SimpleCrossingS9N2-v0", "PAGAR/SimpleCrossingS9N3-v0",
@@ -374,8 +374,8 @@ def test_transfer_cells_learn_from_another_tasks_demonstrations():
     assert {c.run.demo_task for c in cells} == {"PAGAR/SimpleCrossingS9N1-v0"}
     assert all(c.name.endswith("__gail__10demos-of-SimpleCrossingS9N1-v0__seed0") for c in cells)
     # the board of a transfer run is the transfer suite; the same task and budget on its own demos is not
-    assert suite_of("PAGAR/SimpleCrossingS9N2-v0", 2_000_000, "PAGAR/SimpleCrossingS9N1-v0") == "minigrid-transfer"
-    assert suite_of("PAGAR/SimpleCrossingS9N2-v0", 2_000_000) == "custom"
+    assert suites_of("PAGAR/SimpleCrossingS9N2-v0", 2_000_000, "PAGAR/SimpleCrossingS9N1-v0") == ["minigrid-transfer"]
+    assert suites_of("PAGAR/SimpleCrossingS9N2-v0", 2_000_000) == []
     # --demo-task overrides: every task of the sweep learns from it
     (cell,) = grid(SweepConfig(results="unused", tasks=["DoorKey-8x8"], algos=["gail"], seeds=[1], frames=1000,
                                demo_task="DoorKey-6x6"))
