@@ -333,13 +333,20 @@ def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any
 
     final = p_improvement(lambda r, t: r["final"]["success_rate"], "claim-final")
     area = p_improvement(lambda r, t: float(np.mean(curve_at_fractions(r))), "claim-area")
-    matched = p_improvement(lambda r, t: float(np.interp(x[t], [p["protagonist_frames"] for p in r["curve"]],
-                                                         [p["success_rate"] for p in r["curve"]])), "claim-matched")
+
+    def protagonist_curve(r: dict[str, Any], at: np.ndarray) -> np.ndarray:
+        return np.interp(at, [p["protagonist_frames"] for p in r["curve"]], [p["success_rate"] for p in r["curve"]])
+
+    matched = p_improvement(lambda r, t: float(protagonist_curve(r, np.array([x[t]]))[0]), "claim-matched")
+    matched_area = p_improvement(lambda r, t: float(np.mean(protagonist_curve(r, np.asarray(CURVE_FRACTIONS) * x[t]))),
+                                 "claim-matched-area")
     runs = [n[a] for a in pair]
-    said = (f"final: {verdict(final)}; sooner: {verdict(area)}; at equal protagonist frames: {verdict(matched)}"
+    said = (f"final: {verdict(final)}; sooner: {verdict(area)}; at equal protagonist frames: {verdict(matched)}, "
+            f"sooner: {verdict(matched_area)}"
             if min(runs) >= MIN_CLAIM_RUNS else f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side")
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks],
             "final": _triple(final), "area": _triple(area), "matched": _triple(matched),
+            "matched_area": _triple(matched_area),
             "matched_protagonist_frames": [int(x[t]) for t in tasks], "runs": runs, "verdict": said}
 
 
@@ -348,11 +355,11 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
     """The suite's published claims against these runs (``by_algo``: algorithm -> task ->
     runs), each over the tasks the claim is about and nothing else: one row per claimed
     task (each of the paper's plots is one instance of the claim) and, once every claimed
-    task has runs, one row over all of them. "Higher return sooner" is read three ways:
+    task has runs, one row over all of them. "Higher return sooner" is read four ways:
     P(candidate > baseline) on the final success rate and on the area under the success
     curve (its mean over the curve checkpoints, which rewards getting there first), both at
-    an equal budget of env frames, and on the curves' success at equal protagonist frames
-    (the paper's x-axis). A reading is supported when the CI's lower end is above 0.5,
+    an equal budget of env frames and at equal protagonist frames (the paper's x-axis: the
+    curves read at, and averaged up to, the most protagonist frames both sides reached). A reading is supported when the CI's lower end is above 0.5,
     contradicted when its upper end is below, inconclusive otherwise; a row gets no verdict
     before both algorithms have ``MIN_CLAIM_RUNS`` runs (the least seed count a cell of the
     grid may have) on each of its tasks. The claim's tasks that not both sides have run
@@ -619,7 +626,8 @@ def improvement_rows(board: dict[str, Any]) -> tuple[list[str], list[list[str]]]
 
 CLAIM_COLUMNS = ("demos", "candidate > baseline", "on", "runs per task", "P(cand. > base), final success [95% CI]",
                  "P(cand. > base), area under the curve [95% CI]",
-                 "P(cand. > base), at equal protagonist frames [95% CI]", "our runs say")
+                 "P(cand. > base), at equal protagonist frames [95% CI]",
+                 "P(cand. > base), area at equal protagonist frames [95% CI]", "our runs say")
 CLAIMS_EXPLAINED = (
     "Each claim is checked by the probability that a run of the candidate beats a run of its baseline (rliable's "
     "P(X > Y), candidate first, 95% stratified-bootstrap CI) over the tasks the claim is about, on the final held-out "
@@ -627,8 +635,8 @@ CLAIMS_EXPLAINED = (
     "interpolated between checkpoints: higher when success comes sooner), both at an equal budget of env frames (PAGAR's two policies counted, so its protagonist "
     "has had half its baseline's interactions); and, as the paper's plots count, at equal protagonist frames: both "
     "sides' learning-curve success (30 held-out episodes a checkpoint, 100 at the last; interpolated) at the most "
-    "protagonist frames "
-    "both reached, i.e. the baseline halfway through its run. One row per task of the claim (each of the paper's "
+    "protagonist frames both reached, i.e. the baseline halfway through its run, and its area up to there (the mean "
+    "at 0%, 10%, ..., 100% of those frames). One row per task of the claim (each of the paper's "
     "plots is one instance of it) and, once every task has runs, one over all of them. Supported: the CI lies above 0.5; contradicted: below; inconclusive: it straddles "
     f"0.5. No verdict before {MIN_CLAIM_RUNS} runs per task on each side. The comparisons are not corrected for "
     "their number (a dozen per board and reading): read one verdict alone with care.")
@@ -641,12 +649,12 @@ def claim_rows(boards: Sequence[dict[str, Any]]) -> list[list[str]]:
         for c in board.get("claims", []):
             pair = f"{c['candidate']} > {c['baseline']}"
             if c["final"] is None:
-                rows.append([str(board["demos"]), pair, "-", "-", "-", "-", "-",
+                rows.append([str(board["demos"]), pair, "-", "-", "-", "-", "-", "-",
                              f"not run yet ({', '.join(c['missing'])})"])
             else:
                 rows.append([str(board["demos"]), pair, ", ".join(c["on"]), f"{c['runs'][0]} vs {c['runs'][1]}",
                              fmt_interval(c["final"]), fmt_interval(c["area"]), fmt_interval(c.get("matched")),
-                             c["verdict"]])
+                             fmt_interval(c.get("matched_area")), c["verdict"]])
     return rows
 
 

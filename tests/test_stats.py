@@ -212,11 +212,14 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
     assert [(r["candidate"], r["on"]) for r in claim_rows[:3]] == [
         ("pagar-gail", ["DoorKey-6x6-v0"]), ("pagar-gail", ["SimpleCrossingS9N1-v0"]),
         ("pagar-gail", ["DoorKey-6x6-v0", "SimpleCrossingS9N1-v0"])]  # each task, then all of them
-    assert all(r["verdict"] == "final: supported; sooner: supported; at equal protagonist frames: supported"
-               for r in claim_rows[:3])
+    assert all(r["verdict"] == "final: supported; sooner: supported; at equal protagonist frames: supported, "
+                              "sooner: supported" for r in claim_rows[:3])
     # at equal protagonist frames the baseline is read halfway through its run (the synthetic
     # curves reach half their final success there): PAGAR's 300k protagonist frames on DoorKey-6x6
     assert claim_rows[0]["matched_protagonist_frames"] == [300_000] and claim_rows[0]["matched"][0] == 1.0
+    # and averaged up to there: PAGAR's whole curve (mean success 0.45 at 0.9 final) against the
+    # first half of the baseline's (0.1 at 0.4 final)
+    assert claim_rows[0]["matched_area"][0] == 1.0
     c = ahead[("pagar-gail", "gail")]
     assert c["final"][0] == 1.0 and c["final"][1] > 0.5 and c["runs"] == [5, 5]
     assert c["on"] == ["DoorKey-6x6-v0", "SimpleCrossingS9N1-v0"]
@@ -234,6 +237,24 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
     assert rows[0][-1].startswith("final: supported")
     text = stats.claims_markdown([{"demos": 10, "claims": claim_rows}])
     assert text.startswith("## What the paper claims") and "\n> PAGAR-GAIL and PAGAR-VAIL reach a higher return" in text
+
+
+def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_reached():
+    """Both sides reach success 1.0 halfway through their runs, so they tie at an equal
+    budget (final and area) and at the protagonist frames both reached; PAGAR's protagonist
+    got there on half the frames, which only the area at equal protagonist frames sees."""
+    records = []
+    for algo, share in (("pagar-gail", 0.5), ("gail", 1.0)):
+        for seed in range(5):
+            r = make_record("PAGAR/DoorKey-6x6-v0", algo, seed, frames=600_000, success=1.0, protagonist_share=share)
+            r["curve"][1]["success_rate"] = 1.0
+            records.append(r)
+    (board,) = stats.analyse(records, reps=REPS)
+    (row, _unrun) = [c for c in board["claims"] if (c["candidate"], c["baseline"]) == ("pagar-gail", "gail")]
+    assert row["on"] == ["DoorKey-6x6-v0"] and row["matched_protagonist_frames"] == [300_000]
+    assert [row[k][0] for k in ("final", "area", "matched", "matched_area")] == [0.5, 0.5, 0.5, 1.0]
+    assert row["verdict"] == ("final: inconclusive; sooner: inconclusive; at equal protagonist frames: inconclusive, "
+                              "sooner: supported")
 
 
 def test_a_claim_is_checked_on_its_own_tasks_only():
