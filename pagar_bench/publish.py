@@ -564,6 +564,11 @@ def _board_html(board: dict[str, Any]) -> str:
                     for c in board["claims"][:1]],
                   f"<p>{_e(stats.CLAIMS_EXPLAINED)}</p>",
                   _html_table(stats.CLAIM_COLUMNS, claim_rows, sortable=False, table_id=f"claims-{slug}")]
+    contrast = stats.contrast_table([board])
+    if contrast:
+        explained, header, rows = contrast
+        parts += [f"<p>{_e(explained)}</p>",
+                  _html_table(header, rows, sortable=False, table_id=f"contrast-{slug}")]
     figures = [f'<figure><img src="{_e(rel)}" alt="{_e(caption)}: {_e(board["title"])}">'
                f"<figcaption>{_e(caption)}</figcaption></figure>" for rel, caption in board_plots(board)]
     parts += ['<div class="plots">', *figures, "</div>", "</section>"]

@@ -174,6 +174,20 @@ def improvement_interval(scores_x: np.ndarray, scores_y: np.ndarray, reps: int, 
     where rliable's per-resample calls take minutes. The tests check the bits against rliable.
     With unequal run counts the two sides' draws interleave with different ranges, so they are
     drawn resample by resample (a few seconds for 50,000)."""
+    return (probability_of_improvement(scores_x, scores_y),
+            *percentile_interval(improvement_resamples(scores_x, scores_y, reps, seed)))
+
+
+def percentile_interval(resampled: np.ndarray) -> tuple[float, float]:
+    """The 95% percentile interval of bootstrap resamples (arch's, as rliable asks for it)."""
+    alpha = (1.0 - 0.95) / 2
+    low, high = np.percentile(resampled, [100 * alpha, 100 * (1.0 - alpha)])
+    return float(low), float(high)
+
+
+def improvement_resamples(scores_x: np.ndarray, scores_y: np.ndarray, reps: int, seed: int) -> np.ndarray:
+    """P(X > Y) on each of ``reps`` seeded stratified-bootstrap resamples (see
+    :func:`improvement_interval`)."""
     x = np.asarray(scores_x, dtype=float)
     y = np.asarray(scores_y, dtype=float)
     (n_x, tasks), n_y = x.shape, y.shape[0]
@@ -193,10 +207,7 @@ def improvement_interval(scores_x: np.ndarray, scores_y: np.ndarray, reps: int, 
 
     wins = (x.T[:, :, None] > y.T[:, None, :]) + 0.5 * (x.T[:, :, None] == y.T[:, None, :])  # [task, x run, y run]
     u = np.einsum("rti,tij,rtj->rt", counts(ix, n_x), wins, counts(iy, n_y))
-    resampled = np.mean(u / (n_x * n_y), axis=1)
-    alpha = (1.0 - 0.95) / 2  # arch's percentile interval, as rliable asks for it
-    low, high = np.percentile(resampled, [100 * alpha, 100 * (1.0 - alpha)])
-    return probability_of_improvement(x, y), float(low), float(high)
+    return np.mean(u / (n_x * n_y), axis=1)
 
 
 def improvement(scores: Mapping[str, np.ndarray], *, reps: int = IMPROVEMENT_REPS, seed: int = 0
@@ -316,9 +327,17 @@ def _claim_head(claim: Any) -> dict[str, Any]:
             "source": claim.source, "tasks": list(claim.tasks)}
 
 
-def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str], *,
-               reps: int, seed: int) -> dict[str, Any]:
-    """One claim checked over ``tasks`` (every one of which both algorithms have run)."""
+# the readings of "higher return sooner", each a score per run: final held-out success, the
+# area under the success curve over the budget (env frames), success at the most protagonist
+# frames both sides reached, and the area up to there
+CLAIM_READINGS = ("final", "area", "matched", "matched_area")
+
+
+def _claim_scores(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str]
+                  ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int], list[int]]:
+    """For a claim over ``tasks`` (every one of which both algorithms have run): each
+    reading's (candidate, baseline) [run, task] score matrices, the runs a side (its fewest
+    on a task; the lowest seeds) and each task's matched protagonist frames."""
     pair = (claim.candidate, claim.baseline)
     n = {a: min(len(by_algo[a][t]) for t in tasks) for a in pair}
     chosen = {a: {t: sorted(by_algo[a][t], key=lambda r: r["seed"])[:n[a]] for t in tasks} for a in pair}
@@ -326,28 +345,87 @@ def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any
     # largest protagonist-frame count both reached (PAGAR's protagonist gets half the frames)
     x = {t: min(r["curve"][-1]["protagonist_frames"] for a in pair for r in chosen[a][t]) for t in tasks}
 
-    def p_improvement(score: Callable[[dict[str, Any], str], float], name: str) -> tuple[float, float, float]:
-        """P(candidate > baseline) of ``score(run, task)``, a [run, task] matrix a side."""
-        cand, base = (np.array([[score(r, t) for r in chosen[a][t]] for t in tasks], dtype=float).T for a in pair)
-        return improvement_interval(cand, base, reps, seed_for(seed, name, ",".join(tasks)))
-
-    final = p_improvement(lambda r, t: r["final"]["success_rate"], "claim-final")
-    area = p_improvement(lambda r, t: float(np.mean(curve_at_fractions(r))), "claim-area")
-
     def protagonist_curve(r: dict[str, Any], at: np.ndarray) -> np.ndarray:
         return np.interp(at, [p["protagonist_frames"] for p in r["curve"]], [p["success_rate"] for p in r["curve"]])
 
-    matched = p_improvement(lambda r, t: float(protagonist_curve(r, np.array([x[t]]))[0]), "claim-matched")
-    matched_area = p_improvement(lambda r, t: float(np.mean(protagonist_curve(r, np.asarray(CURVE_FRACTIONS) * x[t]))),
-                                 "claim-matched-area")
-    runs = [n[a] for a in pair]
-    said = (f"final: {verdict(final)}; sooner: {verdict(area)}; at equal protagonist frames: {verdict(matched)}, "
-            f"sooner: {verdict(matched_area)}"
+    score: dict[str, Callable[[dict[str, Any], str], float]] = {
+        "final": lambda r, t: r["final"]["success_rate"],
+        "area": lambda r, t: float(np.mean(curve_at_fractions(r))),
+        "matched": lambda r, t: float(protagonist_curve(r, np.array([x[t]]))[0]),
+        "matched_area": lambda r, t: float(np.mean(protagonist_curve(r, np.asarray(CURVE_FRACTIONS) * x[t]))),
+    }
+    matrices = {k: tuple(np.array([[f(r, t) for r in chosen[a][t]] for t in tasks], dtype=float).T for a in pair)
+                for k, f in score.items()}
+    return matrices, [n[a] for a in pair], [int(x[t]) for t in tasks]
+
+
+def _claim_seed(seed: int, reading: str, tasks: Sequence[str], *more: str) -> int:
+    return seed_for(seed, f"claim-{reading.replace('_', '-')}", ",".join(tasks), *more)
+
+
+def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str], *,
+               reps: int, seed: int) -> dict[str, Any]:
+    """One claim checked over ``tasks`` (every one of which both algorithms have run)."""
+    matrices, runs, matched_frames = _claim_scores(claim, by_algo, tasks)
+    p = {k: improvement_interval(*matrices[k], reps, _claim_seed(seed, k, tasks)) for k in CLAIM_READINGS}
+    said = (f"final: {verdict(p['final'])}; sooner: {verdict(p['area'])}; at equal protagonist frames: "
+            f"{verdict(p['matched'])}, sooner: {verdict(p['matched_area'])}"
             if min(runs) >= MIN_CLAIM_RUNS else f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side")
-    return {**_claim_head(claim), "on": [short_task(t) for t in tasks],
-            "final": _triple(final), "area": _triple(area), "matched": _triple(matched),
-            "matched_area": _triple(matched_area),
-            "matched_protagonist_frames": [int(x[t]) for t in tasks], "runs": runs, "verdict": said}
+    return {**_claim_head(claim), "on": [short_task(t) for t in tasks], **{k: _triple(p[k]) for k in CLAIM_READINGS},
+            "matched_protagonist_frames": matched_frames, "runs": runs, "verdict": said}
+
+
+# the readings the "most of all with 1 demonstration" contrast is made on
+CONTRAST_READINGS = ("final", "area", "matched_area")
+
+
+def demo_contrast(suite: str, few: tuple[int, Mapping[str, Mapping[str, list[dict[str, Any]]]]],
+                  many: tuple[int, Mapping[str, Mapping[str, list[dict[str, Any]]]]], *, reps: int, seed: int
+                  ) -> list[dict[str, Any]]:
+    """The "most of all with 1 demonstration" part of a suite's claims: for each claim, how
+    much larger P(candidate > baseline) is with ``few`` demonstrations than with ``many``
+    (each a (count, algorithm -> task -> runs) pair): one row per claimed task both sides
+    have run at both counts, as the claim rows, and one over all of them once every claimed
+    task has those runs. The two boards' runs are independent samples, so each resample of
+    the difference is one resample of each P (own seeds) subtracted; 95% percentile
+    interval. Supported: the interval lies above 0 (the gap is wider with fewer
+    demonstrations); contradicted: below 0; no verdict before ``MIN_CLAIM_RUNS`` runs per
+    task on each side at both counts. It reads the contrast alone: whether the candidate is
+    ahead at all is the claim rows' question."""
+    from pagar_bench.tasks.suites import SUITES
+
+    out = []
+    for claim in SUITES[suite].claims if suite in SUITES else ():
+        pair = (claim.candidate, claim.baseline)
+        ran = [t for t in claim.tasks if all(b.get(a, {}).get(t) for _, b in (few, many) for a in pair)]
+        # as the claim rows: each task, then all of them once every one has runs
+        out += [_contrast_row(claim, few, many, [t], reps=reps, seed=seed) for t in ran]
+        if len(claim.tasks) > 1 and len(ran) == len(claim.tasks):
+            out.append(_contrast_row(claim, few, many, ran, reps=reps, seed=seed))
+    return out
+
+
+def _contrast_row(claim: Any, few: tuple[int, Mapping[str, Mapping[str, list[dict[str, Any]]]]],
+                  many: tuple[int, Mapping[str, Mapping[str, list[dict[str, Any]]]]], tasks: Sequence[str], *,
+                  reps: int, seed: int) -> dict[str, Any]:
+    (n_few, by_few), (n_many, by_many) = few, many
+    m_few, runs_few, _ = _claim_scores(claim, by_few, tasks)
+    m_many, runs_many, _ = _claim_scores(claim, by_many, tasks)
+    readings, said = {}, []
+    for k in CONTRAST_READINGS:
+        draws = [improvement_resamples(*m, reps, _claim_seed(seed, k, tasks, "contrast", str(n)))
+                 for m, n in ((m_few[k], n_few), (m_many[k], n_many))]
+        point = probability_of_improvement(*m_few[k]) - probability_of_improvement(*m_many[k])
+        readings[k] = _triple((point, *percentile_interval(draws[0] - draws[1])))
+        low, high = readings[k][1:]
+        said.append(f"{'final' if k == 'final' else 'sooner'}"
+                    f"{' at equal protagonist frames' if k == 'matched_area' else ''}: "
+                    f"{'supported' if low > 0 else 'contradicted' if high < 0 else 'inconclusive'}")
+    enough = min(runs_few + runs_many) >= MIN_CLAIM_RUNS
+    return {**_claim_head(claim), "on": [short_task(t) for t in tasks], "demos": [n_few, n_many],
+            "runs": [runs_few, runs_many], **readings,
+            "verdict": "; ".join(said) if enough else
+            f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side at both counts"}
 
 
 def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], *, reps: int,
@@ -359,8 +437,9 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
     P(candidate > baseline) on the final success rate and on the area under the success
     curve (its mean over the curve checkpoints, which rewards getting there first), both at
     an equal budget of env frames and at equal protagonist frames (the paper's x-axis: the
-    curves read at, and averaged up to, the most protagonist frames both sides reached). A reading is supported when the CI's lower end is above 0.5,
-    contradicted when its upper end is below, inconclusive otherwise; a row gets no verdict
+    curves read at, and averaged up to, the most protagonist frames both sides reached). A
+    reading is supported when the CI's lower end is above 0.5, contradicted when its upper
+    end is below, inconclusive otherwise; a row gets no verdict
     before both algorithms have ``MIN_CLAIM_RUNS`` runs (the least seed count a cell of the
     grid may have) on each of its tasks. The claim's tasks that not both sides have run
     yet get one "not run yet" row naming what is missing."""
@@ -559,7 +638,21 @@ def analyse(records: Sequence[dict[str, Any]], *, reps: int | None = None, seed:
         groups.setdefault(board_key(r), []).append(r)
     order = {name: i for i, name in enumerate(SUITES)}
     keys = sorted(groups, key=lambda k: (order.get(k[0], len(order)), k[0], k[1], k[2]))
-    return [analyse_board(k, groups[k], reps=reps, seed=seed) for k in keys]
+    boards = [analyse_board(k, groups[k], reps=reps, seed=seed) for k in keys]
+    for suite in dict.fromkeys(k[0] for k in keys):  # the fewest demonstrations against the most
+        counts = sorted(n for s, n, quality in keys if s == suite and quality == "optimal")
+        if len(counts) < 2 or not (suite in SUITES and SUITES[suite].claims):
+            continue
+        by_algo = {}
+        for n in (counts[0], counts[-1]):
+            by_algo[n] = {}
+            for r in groups[(suite, n, "optimal")]:
+                by_algo[n].setdefault(r["algo"], {}).setdefault(r["task"], []).append(r)
+        contrast = demo_contrast(suite, (counts[0], by_algo[counts[0]]), (counts[-1], by_algo[counts[-1]]),
+                                 reps=IMPROVEMENT_REPS if reps is None else reps,
+                                 seed=seed_for(seed, "contrast", suite))
+        boards[keys.index((suite, counts[0], "optimal"))]["demo_contrast"] = contrast
+    return boards
 
 
 # ------------------------------------------------------------------------------- tables
@@ -658,15 +751,43 @@ def claim_rows(boards: Sequence[dict[str, Any]]) -> list[list[str]]:
     return rows
 
 
+def contrast_table(boards: Sequence[dict[str, Any]]) -> tuple[str, list[str], list[list[str]]] | None:
+    """The "most of all with few demonstrations" contrast of a suite's boards: its
+    explanation, header and rows (None when no board has one)."""
+    rows, counts = [], None
+    for board in boards:
+        for c in board.get("demo_contrast", []):
+            counts = c["demos"]
+            rows.append([f"{c['candidate']} > {c['baseline']}", ", ".join(c["on"]),
+                         f"{c['runs'][0][0]} vs {c['runs'][0][1]}; {c['runs'][1][0]} vs {c['runs'][1][1]}",
+                         *[fmt_interval(c[k]) for k in CONTRAST_READINGS], c["verdict"]])
+    if not rows:
+        return None
+    few, many = counts
+    header = ["candidate > baseline", "on", f"runs per task ({few} demo{'s' if few != 1 else ''}; {many})",
+              *[f"P with {few} minus P with {many}, {what} [95% CI]"
+                for what in ("final success", "area under the curve", "area at equal protagonist frames")],
+              "our runs say"]
+    explained = (f"Most of all with {few} demonstration{'s' if few != 1 else ''}? P(candidate > baseline) with {few} "
+                 f"minus the same with {many}, on the readings above (the area at equal protagonist frames being the "
+                 f"paper's), one row per task and one over all of them, as above; the two boards' runs are "
+                 f"independent, so each bootstrap resample of the difference subtracts one resample of each. "
+                 f"Supported: the CI lies above 0 (the gap is wider with {few}); contradicted: below 0. This reads "
+                 f"the contrast alone: whether the candidate is ahead is the table above's question.")
+    return explained, header, rows
+
+
 def claims_markdown(boards: Sequence[dict[str, Any]], heading: str = "##") -> str:
     """The "paper vs ours" section of a suite (empty when the suite has no claims)."""
     rows = claim_rows(boards)
     if not rows:
         return ""
     said = dict.fromkeys(f"{c['statement']} ({c['source']})" for b in boards for c in b.get("claims", []))
+    contrast = contrast_table(boards)
     return "\n".join([f"{heading} What the paper claims, and what our runs say", "",
                       *["> " + md_escape(q) for q in said], "", md_escape(CLAIMS_EXPLAINED), "",
-                      markdown_table(CLAIM_COLUMNS, rows)])
+                      markdown_table(CLAIM_COLUMNS, rows),
+                      *(["", md_escape(contrast[0]), "", markdown_table(contrast[1], contrast[2])] if contrast else [])])
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:

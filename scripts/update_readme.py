@@ -128,11 +128,9 @@ def table_leaderboard() -> str:
         tasks = ", ".join(stats.short_task(t) for t in board["tasks"])
         parts += stats.ranking_summary(board, f"**{stats.md_escape(board['title'])}** ({stats.md_escape(tasks)}; "
                                               f"[full leaderboard](leaderboards/{board['suite']}.md)):")
-    claims = stats.claim_rows([b for b in data["boards"] if b["suite"] == "minigrid"])
+    claims = stats.claims_markdown([b for b in data["boards"] if b["suite"] == "minigrid"], heading="####")
     if claims:
-        parts += ["**The paper's claim on its MiniGrid tasks, against our runs** (P(candidate > baseline) "
-                  "[95% CI]):", "", stats.md_escape(stats.CLAIMS_EXPLAINED), "",
-                  stats.markdown_table(stats.CLAIM_COLUMNS, claims), ""]
+        parts += [claims, ""]
     return "\n".join(parts) + (f"\nFrom {data['runs']} run records in `leaderboards/runs/`, by `{data['command']}`; "
                                "the web page is `leaderboards/index.html`.")
 

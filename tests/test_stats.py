@@ -257,6 +257,41 @@ def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_re
                               "sooner: supported")
 
 
+def _contrast_records(success_by_demos):
+    """PAGAR-GAIL and GAIL on DoorKey-6x6, 5 seeds, at each demonstration count: final
+    successes (candidate's, baseline's) a seed."""
+    return [make_record("PAGAR/DoorKey-6x6-v0", algo, s, frames=600_000, demos=n, success=side[s],
+                        protagonist_share=0.5 if algo == "pagar-gail" else 1.0)
+            for n, sides in success_by_demos.items() for algo, side in zip(("pagar-gail", "gail"), sides)
+            for s in range(5)]
+
+
+def test_most_of_all_with_one_demonstration_is_the_gap_with_one_minus_the_gap_with_ten():
+    ahead, level = [0.9, 0.95, 1.0, 0.85, 0.9], [0.3, 0.4, 0.2, 0.5, 0.35]
+    # 1 demo: PAGAR well ahead (P = 1); 10 demos: the same runs on both sides (P = 0.5)
+    boards = stats.analyse(_contrast_records({1: (ahead, level), 10: (level, level)}), reps=REPS)
+    assert [b["demos"] for b in boards] == [1, 10] and "demo_contrast" not in boards[1]
+    (row,) = [c for c in boards[0]["demo_contrast"] if c["baseline"] == "gail"]
+    assert row["on"] == ["DoorKey-6x6-v0"] and row["demos"] == [1, 10] and row["runs"] == [[5, 5], [5, 5]]
+    assert row["final"][0] == 0.5 and row["final"][1] > 0  # 1.0 - 0.5, its CI above 0
+    assert row["verdict"].startswith("final: supported; sooner: supported")
+    # the same gap at both counts: no contrast
+    same = stats.analyse(_contrast_records({1: (ahead, level), 10: (ahead, level)}), reps=REPS)
+    (row,) = [c for c in same[0]["demo_contrast"] if c["baseline"] == "gail"]
+    assert row["final"] == [0.0, 0.0, 0.0] and row["verdict"].startswith("final: inconclusive")
+    # wider with 10: contradicted
+    wider = stats.analyse(_contrast_records({1: (level, level), 10: (ahead, level)}), reps=REPS)
+    assert [c for c in wider[0]["demo_contrast"] if c["baseline"] == "gail"][0]["verdict"].startswith(
+        "final: contradicted")
+    # on the page: its own table after the claims, the counts in its header
+    header, rows = stats.contrast_table(boards)[1:]
+    assert header[2] == "runs per task (1 demo; 10)" and header[3].startswith("P with 1 minus P with 10")
+    assert rows[0][:3] == ["pagar-gail > gail", "DoorKey-6x6-v0", "5 vs 5; 5 vs 5"]
+    assert "Most of all with 1 demonstration?" in stats.claims_markdown(boards)
+    # one demonstration count only: nothing to contrast
+    assert all("demo_contrast" not in b for b in stats.analyse(_contrast_records({1: (ahead, level)}), reps=REPS))
+
+
 def test_a_claim_is_checked_on_its_own_tasks_only():
     """The minigrid claim is about DoorKey-6x6 and S9N1: with runs on DoorKey-6x6 alone it
     shows the numbers and the verdict there, and a row saying S9N1 has not run (no row over
