@@ -309,6 +309,34 @@ def plot_sample_efficiency(board: dict[str, Any], path: Path) -> None:
     _save(fig, path)
 
 
+def plot_task_curves(board: dict[str, Any], path: Path) -> None:
+    """One panel per task: held-out success against protagonist frames, as the paper plots
+    it (Figure 2), every run of the task on the board (IQM over runs, 95% band)."""
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker
+
+    tasks = list(board["task_curves"])
+    colors = _colors(sorted({a for t in tasks for a in board["task_curves"][t]}))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(0.4 + 4.3 * len(tasks), 3.6), sharey=True, squeeze=False)
+    fmt = matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}k")
+    for ax, task in zip(axes[0], tasks):
+        for algo, d in sorted(board["task_curves"][task].items()):
+            xs = d["protagonist_frames"]
+            ax.plot(xs, d["iqm"], color=colors[algo], label=_label(f"{algo} ({d['runs']})"))
+            ax.fill_between(xs, d["low"], d["high"], color=colors[algo], alpha=0.15, linewidth=0)
+        ax.set_title(_label(stats.short_task(task), 60))
+        ax.xaxis.set_major_formatter(fmt)
+        ax.set_xlabel("protagonist frames")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    axes[0][0].set_ylabel("IQM held-out success rate")
+    axes[0][0].set_ylim(-0.02, 1.02)
+    fig.suptitle(_label(board["title"], 80) + ": each task against protagonist frames (runs in brackets)",
+                 fontsize=10)
+    fig.tight_layout()
+    _save(fig, path)
+
+
 def plot_improvement(board: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
@@ -339,6 +367,7 @@ def plot_improvement(board: dict[str, Any], path: Path) -> None:
 PLOTS = (("intervals", "Interval estimates", plot_intervals),
          ("profiles", "Performance profiles", plot_profiles),
          ("sample-efficiency", "Sample efficiency", plot_sample_efficiency),
+         ("tasks", "Each task against protagonist frames", plot_task_curves),
          ("improvement", "Probability of improvement", plot_improvement))
 
 

@@ -591,6 +591,16 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     curves = {a: np.stack([np.stack([curve_at_fractions(r) for r in used[a][t]]) for t in tasks], axis=1)
               for a in used}  # [run, task, checkpoint]
     eff = sample_efficiency(curves, reps=reps, seed=board_seed)
+    task_curves = {}  # the paper's Figure 2: each task on its own, against protagonist frames; every run of it
+    for task in tasks + partial:
+        ran = {a: sorted(by_algo[a][task], key=lambda r: r["seed"]) for a in sorted(by_algo) if task in by_algo[a]}
+        band = sample_efficiency({a: np.stack([curve_at_fractions(r) for r in rs])[:, None, :] for a, rs in ran.items()},
+                                 reps=reps, seed=seed_for(board_seed, "task curve", task))
+        task_curves[task] = {a: {"runs": len(rs), "iqm": _triple(band[a][0]), "low": _triple(band[a][1]),
+                                 "high": _triple(band[a][2]),
+                                 "protagonist_frames": [round(float(v), 1) for v in np.mean(
+                                     [curve_at_fractions(r, "protagonist_frames") for r in rs], axis=0)]}
+                             for a, rs in ran.items()}
     budgets = sorted({r["run"]["frames"] for a in used for t in tasks for r in used[a][t]})
     prot_x = {a: [round(float(v), 1) for v in np.mean(
         [curve_at_fractions(r, "protagonist_frames") for t in tasks for r in used[a][t]], axis=0)] for a in used}
@@ -613,6 +623,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
                    "frames": [round(f * budgets[0]) for f in CURVE_FRACTIONS] if len(budgets) == 1 else None,
                    "algos": {a: {"iqm": _triple(p), "low": _triple(lo), "high": _triple(hi),
                                  "protagonist_frames": prot_x[a]} for a, (p, lo, hi) in eff.items()}},
+        "task_curves": task_curves,
     }
 
 

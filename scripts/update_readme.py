@@ -128,6 +128,12 @@ def table_leaderboard() -> str:
         tasks = ", ".join(stats.short_task(t) for t in board["tasks"])
         parts += stats.ranking_summary(board, f"**{stats.md_escape(board['title'])}** ({stats.md_escape(tasks)}; "
                                               f"[full leaderboard](leaderboards/{board['suite']}.md)):")
+    for board in data["boards"]:  # the paper's Figure 2 view of our runs
+        slug = f"{board['suite']}-{board['demos']}demos"
+        if board["suite"] == "minigrid" and board["quality"] == "optimal" and \
+                (ROOT / "leaderboards" / "plots" / f"{slug}-tasks.png").is_file():
+            parts += [f"![{stats.md_escape(board['title'])}: held-out success against protagonist frames, each task]"
+                      f"(leaderboards/plots/{slug}-tasks.png)", ""]
     claims = stats.claims_markdown([b for b in data["boards"] if b["suite"] == "minigrid"], heading="####")
     if claims:
         parts += [claims, ""]

@@ -41,7 +41,7 @@ def test_publish_writes_tables_plots_page_and_changes_no_byte_the_second_time(tm
     data = publish(results, out, reps=REPS)
     assert data["runs"] == 12 and [b["suite"] for b in data["boards"]] == ["minigrid-small"]
     expected = {"README.md", "index.html", "leaderboard.json", "minigrid-small.md", "schema/run.schema.json"} | {
-        f"plots/minigrid-small-10demos-{k}.png" for k in ("intervals", "profiles", "sample-efficiency", "improvement")}
+        f"plots/minigrid-small-10demos-{k}.png" for k in ("intervals", "profiles", "sample-efficiency", "tasks", "improvement")}
     assert set(data["files"]) == expected
     for rel in expected:
         assert (out / rel).stat().st_size > 0

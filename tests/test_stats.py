@@ -143,6 +143,8 @@ def test_a_task_with_fewer_runs_so_far_waits_beside_the_ranking_until_it_holds_a
     # the S9N1 runs are not "left out" of the ranking's rectangle: they wait beside it
     assert [(e["left_out"], e["unranked_task_runs"]) for e in early["entries"]] == [(0, 1), (0, 1)]
     assert early["partial_tasks"] == [{"task": s9n1, "runs": {"gail": 1, "pagar-gail": 1}}]
+    # a task not ranked yet still gets its learning curves
+    assert early["task_curves"][s9n1]["gail"]["runs"] == 1 and len(early["task_curves"]) == 2
     assert {(r["task"], r["algo"], r["runs"]) for r in early["per_task"]} >= {(s9n1, "gail", 1), (s9n1, "pagar-gail", 1)}
     text = stats.board_markdown(early)
     assert "Not in the ranking yet" in text and "SimpleCrossingS9N1-v0 (runs so far: gail 1, pagar-gail 1)" in text
@@ -255,6 +257,10 @@ def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_re
     assert [row[k][0] for k in ("final", "area", "matched", "matched_area")] == [0.5, 0.5, 0.5, 1.0]
     assert row["verdict"] == ("final: inconclusive; sooner: inconclusive; at equal protagonist frames: inconclusive, "
                               "sooner: supported")
+    # the per-task curves (the paper's Figure 2) put each algorithm on its own protagonist frames
+    curves = board["task_curves"]["PAGAR/DoorKey-6x6-v0"]
+    assert [curves[a]["protagonist_frames"][-1] for a in ("pagar-gail", "gail")] == [300_000, 600_000]
+    assert curves["gail"]["runs"] == 5 and curves["gail"]["iqm"][5:] == [1.0] * 6 and curves["gail"]["iqm"][0] == 0
 
 
 def _contrast_records(success_by_demos):
