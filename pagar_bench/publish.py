@@ -276,9 +276,15 @@ def plot_profiles(board: dict[str, Any], path: Path) -> None:
     _save(fig, path)
 
 
+def _frames_axis() -> Any:
+    """A tick formatter for frame counts: 250k, 1.5M."""
+    import matplotlib.ticker
+
+    return matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}k")
+
+
 def plot_sample_efficiency(board: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
-    import matplotlib.ticker
 
     curves = board["curves"]
     colors = _colors(list(curves["algos"]))
@@ -292,7 +298,7 @@ def plot_sample_efficiency(board: dict[str, Any], path: Path) -> None:
             ax.plot(xs, d["iqm"], color=colors[algo], label=_label(algo))
             ax.fill_between(xs, d["low"], d["high"], color=colors[algo], alpha=0.15, linewidth=0)
     if one_budget:
-        fmt = matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}k")
+        fmt = _frames_axis()
         for ax in axes:
             ax.xaxis.set_major_formatter(fmt)
         axes[0].set_xlabel("env frames (every policy)")
@@ -313,12 +319,11 @@ def plot_task_curves(board: dict[str, Any], path: Path) -> None:
     """One panel per task: held-out success against protagonist frames, as the paper plots
     it (Figure 2), every run of the task on the board (IQM over runs, 95% band)."""
     import matplotlib.pyplot as plt
-    import matplotlib.ticker
 
     tasks = list(board["task_curves"])
     colors = _colors(sorted({a for t in tasks for a in board["task_curves"][t]}))
     fig, axes = plt.subplots(1, len(tasks), figsize=(0.4 + 4.3 * len(tasks), 3.6), sharey=True, squeeze=False)
-    fmt = matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}k")
+    fmt = _frames_axis()
     for ax, task in zip(axes[0], tasks):
         for algo, d in sorted(board["task_curves"][task].items()):
             xs = d["protagonist_frames"]
