@@ -226,7 +226,10 @@ def _save(fig: Any, path: Path) -> None:
     plt.close(fig)
 
 
-def _colors(algos: Sequence[str]) -> dict[str, str]:
+def _colors(board: dict[str, Any]) -> dict[str, str]:
+    """One colour per algorithm of the board, ranked or not, the same in each of its plots."""
+    algos = {e["algo"] for e in board["entries"]} | {u["algo"] for u in board.get("unranked", [])} | \
+        {a for curves in board.get("task_curves", {}).values() for a in curves}
     return {a: f"C{i % 10}" for i, a in enumerate(sorted(algos))}
 
 
@@ -238,7 +241,7 @@ def plot_intervals(board: dict[str, Any], path: Path) -> None:
               ("acceptance", "acceptable runs")]
     fig, axes = plt.subplots(1, len(panels), figsize=(3.0 * len(panels), 0.45 * len(entries) + 1.4), sharey=True,
                              squeeze=False)
-    colors = _colors([e["algo"] for e in entries])
+    colors = _colors(board)
     ys = list(range(len(entries)))[::-1]
     for ax, (key, title) in zip(axes[0], panels):
         for y, e in zip(ys, entries):
@@ -260,7 +263,7 @@ def plot_profiles(board: dict[str, Any], path: Path) -> None:
 
     prof = board["profiles"]
     taus = prof["taus"]
-    colors = _colors(list(prof["algos"]))
+    colors = _colors(board)
     fig, ax = plt.subplots(figsize=(5.2, 3.6))
     for algo, d in sorted(prof["algos"].items()):
         ax.plot(taus, d["profile"], color=colors[algo], label=_label(algo))
@@ -287,7 +290,7 @@ def plot_sample_efficiency(board: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     curves = board["curves"]
-    colors = _colors(list(curves["algos"]))
+    colors = _colors(board)
     one_budget = curves["frames"] is not None
     fig, axes = plt.subplots(1, 2 if one_budget else 1, figsize=(9.0 if one_budget else 5.2, 3.6), sharey=True,
                              squeeze=False)
@@ -321,7 +324,7 @@ def plot_task_curves(board: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     tasks = list(board["task_curves"])
-    colors = _colors(sorted({a for t in tasks for a in board["task_curves"][t]}))
+    colors = _colors(board)
     fig, axes = plt.subplots(1, len(tasks), figsize=(0.4 + 4.3 * len(tasks), 3.6), sharey=True, squeeze=False)
     fmt = _frames_axis()
     for ax, task in zip(axes[0], tasks):
@@ -442,7 +445,7 @@ def suite_markdown(suite: str, boards: Sequence[dict[str, Any]], published: int 
     from pagar_bench.tasks.suites import SUITES
 
     about = SUITES[suite].description if suite in SUITES else \
-        "runs on no suite's tasks at a suite's budget (custom grids, changed --frames)"
+        "runs that follow no suite's protocol (custom grids, a changed --frames, evaluation or learner setting)"
     progress = suite_progress(suite, published)
     parts = [f"# Leaderboard: {stats.md_escape(suite)}", "", stats.md_escape(about) + ".", "",
              *([stats.md_escape(progress), ""] if progress else []),

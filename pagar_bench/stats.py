@@ -313,11 +313,12 @@ def _triple(t: tuple[float, float, float] | Sequence[float]) -> list[float]:
 MIN_CLAIM_RUNS = 5  # runs per task of each side before a claim gets a verdict
 
 
-def verdict(p: Sequence[float]) -> str:
-    """What a P(candidate > baseline) with its 95% CI says of "the candidate is better"."""
-    if p[1] > 0.5:
+def verdict(p: Sequence[float], null: float = 0.5) -> str:
+    """What a P(candidate > baseline) with its 95% CI says of "the candidate is better"
+    (``null``: the value of no difference; 0 for a difference of two such P)."""
+    if p[1] > null:
         return "supported"
-    if p[2] < 0.5:
+    if p[2] < null:
         return "contradicted"
     return "inconclusive"
 
@@ -359,15 +360,16 @@ def _claim_scores(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, 
     return matrices, [n[a] for a in pair], [int(x[t]) for t in tasks]
 
 
-def _claim_seed(seed: int, reading: str, tasks: Sequence[str], *more: str) -> int:
-    return seed_for(seed, f"claim-{reading.replace('_', '-')}", ",".join(tasks), *more)
+def _claim_seed(seed: int, claim: Any, reading: str, tasks: Sequence[str], *more: str) -> int:
+    """Each claim, reading and set of tasks its own resamples."""
+    return seed_for(seed, f"claim-{reading.replace('_', '-')}", claim.candidate, claim.baseline, ",".join(tasks), *more)
 
 
 def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str], *,
                reps: int, seed: int) -> dict[str, Any]:
     """One claim checked over ``tasks`` (every one of which both algorithms have run)."""
     matrices, runs, matched_frames = _claim_scores(claim, by_algo, tasks)
-    p = {k: improvement_interval(*matrices[k], reps, _claim_seed(seed, k, tasks)) for k in CLAIM_READINGS}
+    p = {k: improvement_interval(*matrices[k], reps, _claim_seed(seed, claim, k, tasks)) for k in CLAIM_READINGS}
     said = (f"final: {verdict(p['final'])}; sooner: {verdict(p['area'])}; at equal protagonist frames: "
             f"{verdict(p['matched'])}, sooner: {verdict(p['matched_area'])}"
             if min(runs) >= MIN_CLAIM_RUNS else f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side")
@@ -386,9 +388,12 @@ def demo_contrast(suite: str, few: tuple[int, Mapping[str, Mapping[str, list[dic
     much larger P(candidate > baseline) is with ``few`` demonstrations than with ``many``
     (each a (count, algorithm -> task -> runs) pair): one row per claimed task both sides
     have run at both counts, as the claim rows, and one over all of them once every claimed
-    task has those runs. The two boards' runs are independent samples, so each resample of
-    the difference is one resample of each P (own seeds) subtracted; 95% percentile
-    interval. Supported: the interval lies above 0 (the gap is wider with fewer
+    task has those runs. Each resample of the difference is one resample of each P (own
+    seeds) subtracted, as if the boards' runs were independent samples; they share learner
+    seeds, evaluation seeds and the first demonstration (``demo_seed`` 0), so if that makes
+    them correlate positively the interval is wider than a paired bootstrap's: cautious.
+    Every run with one demonstration learns from the same one: the verdict is about it.
+    95% percentile interval. Supported: the interval lies above 0 (the gap is wider with fewer
     demonstrations); contradicted: below 0; no verdict before ``MIN_CLAIM_RUNS`` runs per
     task on each side at both counts. It reads the contrast alone: whether the candidate is
     ahead at all is the claim rows' question."""
@@ -413,14 +418,12 @@ def _contrast_row(claim: Any, few: tuple[int, Mapping[str, Mapping[str, list[dic
     m_many, runs_many, _ = _claim_scores(claim, by_many, tasks)
     readings, said = {}, []
     for k in CONTRAST_READINGS:
-        draws = [improvement_resamples(*m, reps, _claim_seed(seed, k, tasks, "contrast", str(n)))
+        draws = [improvement_resamples(*m, reps, _claim_seed(seed, claim, k, tasks, "contrast", str(n)))
                  for m, n in ((m_few[k], n_few), (m_many[k], n_many))]
         point = probability_of_improvement(*m_few[k]) - probability_of_improvement(*m_many[k])
         readings[k] = _triple((point, *percentile_interval(draws[0] - draws[1])))
-        low, high = readings[k][1:]
         said.append(f"{'final' if k == 'final' else 'sooner'}"
-                    f"{' at equal protagonist frames' if k == 'matched_area' else ''}: "
-                    f"{'supported' if low > 0 else 'contradicted' if high < 0 else 'inconclusive'}")
+                    f"{' at equal protagonist frames' if k == 'matched_area' else ''}: {verdict(readings[k], 0.0)}")
     enough = min(runs_few + runs_many) >= MIN_CLAIM_RUNS
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks], "demos": [n_few, n_many],
             "runs": [runs_few, runs_many], **readings,
@@ -650,9 +653,11 @@ def analyse(records: Sequence[dict[str, Any]], *, reps: int | None = None, seed:
     order = {name: i for i, name in enumerate(SUITES)}
     keys = sorted(groups, key=lambda k: (order.get(k[0], len(order)), k[0], k[1], k[2]))
     boards = [analyse_board(k, groups[k], reps=reps, seed=seed) for k in keys]
-    for suite in dict.fromkeys(k[0] for k in keys):  # the fewest demonstrations against the most
-        counts = sorted(n for s, n, quality in keys if s == suite and quality == "optimal")
-        if len(counts) < 2 or not (suite in SUITES and SUITES[suite].claims):
+    for suite in dict.fromkeys(k[0] for k in keys):  # the suite's fewest demonstrations against its most
+        if not (suite in SUITES and SUITES[suite].claims and len(SUITES[suite].demos) > 1):
+            continue
+        counts = [min(SUITES[suite].demos), max(SUITES[suite].demos)]
+        if not all((suite, n, "optimal") in groups for n in counts):
             continue
         by_algo = {}
         for n in (counts[0], counts[-1]):
@@ -781,8 +786,10 @@ def contrast_table(boards: Sequence[dict[str, Any]]) -> tuple[str, list[str], li
               "our runs say"]
     explained = (f"Most of all with {few} demonstration{'s' if few != 1 else ''}? P(candidate > baseline) with {few} "
                  f"minus the same with {many}, on the readings above (the area at equal protagonist frames being the "
-                 f"paper's), one row per task and one over all of them, as above; the two boards' runs are "
-                 f"independent, so each bootstrap resample of the difference subtracts one resample of each. "
+                 f"paper's), one row per task and one over all of them, as above. Each bootstrap resample of the "
+                 f"difference subtracts one resample of each P, as if the two boards' runs were independent (they "
+                 f"share seeds and the first demonstration: if anything, the CI is wider than a paired one); every "
+                 f"run with {few} demonstration{'s' if few != 1 else ''} learns from the same one. "
                  f"Supported: the CI lies above 0 (the gap is wider with {few}); contradicted: below 0. This reads "
                  f"the contrast alone: whether the candidate is ahead is the table above's question.")
     return explained, header, rows

@@ -91,8 +91,9 @@ class SweepConfig:
 
     Without ``suite``, ``tasks`` and ``algos`` are required and every other setting has
     the run defaults (``frames``: the task's default budget). With ``suite``, unset fields
-    take the suite's values; set ones override them (then a run whose budget differs from
-    the suite's is published on the ``custom`` board, not the suite's).
+    take the suite's values; set ones override them (then a run whose budget, evaluation or
+    learner settings differ from the suite's is published on the ``custom`` board, not the
+    suite's: :func:`record_suite`).
     """
 
     results: str
@@ -206,6 +207,10 @@ def grid(config: SweepConfig) -> list[Cell]:
 
 # ------------------------------------------------------------------ what is in the folder
 
+# run fields that change how a run is kept, not what it measures
+NOT_SETTINGS = frozenset({"checkpoint_every"})
+
+
 def _settings_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any, Any]]:
     """The run settings on which a recorded run differs from ``wanted`` (a RunConfig).
 
@@ -217,9 +222,13 @@ def _settings_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any
     want = json.loads(json.dumps(dataclasses.asdict(wanted)))
     diff = {}
     for key, value in want.items():
+        if key in NOT_SETTINGS:
+            continue
         have = recorded.get(key, defaults.get(key))
         if key in ("task", "demo_task") and isinstance(have, str):
             have = spec(have).id
+        if key == "demo_task" and have == want["task"]:  # its own demonstrations, said out loud
+            have = None
         if have != value:
             diff[key] = (have, value)
     return diff
@@ -260,8 +269,12 @@ def record_suite(record: dict[str, Any]) -> str:
     check :func:`plan` makes before it counts a record as a finished cell. A run with one
     of them changed is another experiment: it is ranked on the ``custom`` board, not
     beside the suite's runs. An algorithm of somebody else's (``pagar-bench submit``)
-    follows the protocol when its evaluation and demonstrations do."""
-    key = json.dumps([record["run"], record.get("learner_config")], sort_keys=True, default=str)
+    follows the protocol when the evaluation and demonstration settings it states do (the
+    schema leaves them optional). ``checkpoint_every`` is not a setting: it only says how
+    often a run saved itself. One consequence: a learner default changed later (a tuned
+    hyperparameter) moves the records made before it to the custom board, as it makes a
+    sweep run their cells again."""
+    key = json.dumps([record["run"], record.get("learner_config")], sort_keys=True)
     return _record_suite(key, record["task"], record["run"].get("demo_task"))
 
 
@@ -275,11 +288,14 @@ def _record_suite(key: str, task: str, demo_task: str | None) -> str:
     ours = run["algo"] in ALGORITHMS
     for name in suites_of(spec(task).id, run["frames"], spec(demo_task).id if demo_task else None):
         algo = run["algo"] if ours else SUITES[name].algos[0]  # theirs: the protocol of any of ours
-        (cell,) = grid(SweepConfig(results="", suite=name, tasks=[task], algos=[algo], demos=[run["demos"]],
-                                   seeds=[run["seed"]], demo_quality=run.get("demo_quality", "optimal")))
+        try:
+            (cell,) = grid(SweepConfig(results="", suite=name, tasks=[task], algos=[algo], demos=[run["demos"]],
+                                       seeds=[run["seed"]], demo_quality=run.get("demo_quality", "optimal")))
+        except PagarBenchError:  # no cell of a sweep could be this run (e.g. 0 demonstrations)
+            continue
         diff = _settings_diff(run, cell.run)
-        if not ours:
-            diff = {k: v for k, v in diff.items() if k not in ("algo", "overrides")}
+        if not ours:  # what a submission leaves out of its settings (the schema lets it) is not held against it
+            diff = {k: v for k, v in diff.items() if k in run and k not in ("algo", "overrides")}
         if not (diff or (ours and _learner_diff({"learner_config": learner_config}, cell.run))):
             return name
     return CUSTOM

@@ -120,7 +120,7 @@ def table_leaderboard() -> str:
     if not path.is_file():
         return ("_Nothing published yet: `bash scripts/leaderboard_smoke.sh` runs the first small sweep and "
                 "publishes it into `leaderboards/`._")
-    from pagar_bench import stats
+    from pagar_bench import publish, stats
 
     data = json.loads(path.read_text())
     parts = []
@@ -129,11 +129,10 @@ def table_leaderboard() -> str:
         parts += stats.ranking_summary(board, f"**{stats.md_escape(board['title'])}** ({stats.md_escape(tasks)}; "
                                               f"[full leaderboard](leaderboards/{board['suite']}.md)):")
     for board in data["boards"]:  # the paper's Figure 2 view of our runs
-        slug = f"{board['suite']}-{board['demos']}demos"
-        if board["suite"] == "minigrid" and board["quality"] == "optimal" and \
-                (ROOT / "leaderboards" / "plots" / f"{slug}-tasks.png").is_file():
+        plot = f"plots/{publish.board_slug(board)}-tasks.png"
+        if board["suite"] == "minigrid" and board["quality"] == "optimal" and (ROOT / "leaderboards" / plot).is_file():
             parts += [f"![{stats.md_escape(board['title'])}: held-out success against protagonist frames, each task]"
-                      f"(leaderboards/plots/{slug}-tasks.png)", ""]
+                      f"(leaderboards/{plot})", ""]
     claims = stats.claims_markdown([b for b in data["boards"] if b["suite"] == "minigrid"], heading="####")
     if claims:
         parts += [claims, ""]

@@ -170,6 +170,19 @@ def test_a_run_at_a_suites_budget_but_not_with_its_settings_is_ranked_on_the_cus
     assert stats.board_key(other) == ("custom", 10, "optimal")
 
 
+def test_what_does_not_change_a_runs_protocol_keeps_it_on_the_suites_board():
+    base = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=600_000)
+    # how often it saved itself; its own task named as the source of its demonstrations
+    for change in ({"checkpoint_every": 12_345}, {"demo_task": "PAGAR/DoorKey-6x6-v0"}):
+        assert stats.record_suite({**base, "run": {**base["run"], **change}}) == "minigrid", change
+    # a submission stating only what the schema requires is not judged by defaults it never chose
+    bare = {k: base["run"][k] for k in ("task", "demos", "frames", "seed")}
+    assert stats.record_suite({**base, "algo": "bc", "run": {**bare, "algo": "bc"}}) == "minigrid"
+    # no sweep cell has 0 demonstrations: a board of its own, not a crash
+    zero = {**base, "run": {**base["run"], "demos": 0}, "demos": {**base["demos"], "episodes": 0}}
+    assert stats.board_key(zero) == ("custom", 0, "optimal")
+
+
 def test_a_run_made_with_other_learner_settings_than_the_suites_is_ranked_on_the_custom_board():
     from pagar_bench.algorithms import learner_class
     from pagar_bench.tasks import spec
@@ -294,6 +307,10 @@ def test_most_of_all_with_one_demonstration_is_the_gap_with_one_minus_the_gap_wi
     assert header[2] == "runs per task (1 demo; 10)" and header[3].startswith("P with 1 minus P with 10")
     assert rows[0][:3] == ["pagar-gail > gail", "DoorKey-6x6-v0", "5 vs 5; 5 vs 5"]
     assert "Most of all with 1 demonstration?" in stats.claims_markdown(boards)
+    # the suite's counts, 1 and 10, whatever else was run: a 20-demonstration board changes nothing
+    extra = stats.analyse(_contrast_records({1: (ahead, level), 10: (level, level), 20: (level, ahead)}), reps=REPS)
+    assert [b["demos"] for b in extra] == [1, 10, 20]
+    assert extra[0]["demo_contrast"] == boards[0]["demo_contrast"]
     # one demonstration count only: nothing to contrast
     assert all("demo_contrast" not in b for b in stats.analyse(_contrast_records({1: (ahead, level)}), reps=REPS))
 
