@@ -508,6 +508,25 @@ def partial_tasks_text(board: dict[str, Any]) -> str:
             f"{what}; their runs are in the per-task table.")
 
 
+def _by_algo(records: Iterable[dict[str, Any]]) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """algorithm -> task -> its runs, in the order given."""
+    out: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for r in records:
+        out.setdefault(r["algo"], {}).setdefault(r["task"], []).append(r)
+    return out
+
+
+def _task_runs(by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], task: str
+               ) -> dict[str, list[dict[str, Any]]]:
+    """Each algorithm's runs of ``task`` (those that have any), by seed."""
+    return {a: sorted(by_algo[a][task], key=lambda r: r["seed"]) for a in sorted(by_algo) if task in by_algo[a]}
+
+
+def _protagonist_x(runs: Sequence[dict[str, Any]]) -> list[float]:
+    """The runs' mean protagonist frames at the curve fractions of their budgets: a curve's x-axis."""
+    return [round(float(v), 1) for v in np.mean([curve_at_fractions(r, "protagonist_frames") for r in runs], axis=0)]
+
+
 def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], *, reps: int | None = None,
                   seed: int = 0) -> dict[str, Any]:
     """Everything one leaderboard shows, as plain JSON-able data (see the module doc).
@@ -520,9 +539,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     suite, n_demos, quality = key
     board_seed = seed_for(seed, "board", suite, str(n_demos), quality)  # boards do not share resamples
     tasks = sorted({r["task"] for r in records})
-    by_algo: dict[str, dict[str, list[dict[str, Any]]]] = {}
-    for r in records:
-        by_algo.setdefault(r["algo"], {}).setdefault(r["task"], []).append(r)
+    by_algo = _by_algo(records)
     ranked = _ranked_tasks(tasks, by_algo)
     partial = [t for t in tasks if t not in ranked]
     tasks = ranked
@@ -582,7 +599,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
             per_task.append(_per_task_row(task, algo, used[algo][task], per_task_success[algo][t_i]))
     partial_tasks = []
     for task in partial:  # not ranked yet: each algorithm's runs of it, in the per-task table
-        ran = {a: sorted(by_algo[a][task], key=lambda r: r["seed"]) for a in sorted(by_algo) if task in by_algo[a]}
+        ran = _task_runs(by_algo, task)
         means = task_means({a: np.array([[r["final"]["success_rate"]] for r in rs]) for a, rs in ran.items()},
                            reps=reps, seed=seed_for(board_seed, "partial task", task))
         for algo, runs in ran.items():
@@ -596,17 +613,15 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     eff = sample_efficiency(curves, reps=reps, seed=board_seed)
     task_curves = {}  # the paper's Figure 2: each task on its own, against protagonist frames; every run of it
     for task in tasks + partial:
-        ran = {a: sorted(by_algo[a][task], key=lambda r: r["seed"]) for a in sorted(by_algo) if task in by_algo[a]}
+        ran = _task_runs(by_algo, task)
         band = sample_efficiency({a: np.stack([curve_at_fractions(r) for r in rs])[:, None, :] for a, rs in ran.items()},
                                  reps=reps, seed=seed_for(board_seed, "task curve", task))
         task_curves[task] = {a: {"runs": len(rs), "iqm": _triple(band[a][0]), "low": _triple(band[a][1]),
                                  "high": _triple(band[a][2]),
-                                 "protagonist_frames": [round(float(v), 1) for v in np.mean(
-                                     [curve_at_fractions(r, "protagonist_frames") for r in rs], axis=0)]}
+                                 "protagonist_frames": _protagonist_x(rs)}
                              for a, rs in ran.items()}
     budgets = sorted({r["run"]["frames"] for a in used for t in tasks for r in used[a][t]})
-    prot_x = {a: [round(float(v), 1) for v in np.mean(
-        [curve_at_fractions(r, "protagonist_frames") for t in tasks for r in used[a][t]], axis=0)] for a in used}
+    prot_x = {a: _protagonist_x([r for t in tasks for r in used[a][t]]) for a in used}
     return {
         "suite": suite, "demos": n_demos, "quality": quality,
         "title": f"{suite}, {n_demos} demonstration{'s' if n_demos != 1 else ''}"
@@ -659,12 +674,8 @@ def analyse(records: Sequence[dict[str, Any]], *, reps: int | None = None, seed:
         counts = [min(SUITES[suite].demos), max(SUITES[suite].demos)]
         if not all((suite, n, "optimal") in groups for n in counts):
             continue
-        by_algo = {}
-        for n in (counts[0], counts[-1]):
-            by_algo[n] = {}
-            for r in groups[(suite, n, "optimal")]:
-                by_algo[n].setdefault(r["algo"], {}).setdefault(r["task"], []).append(r)
-        contrast = demo_contrast(suite, (counts[0], by_algo[counts[0]]), (counts[-1], by_algo[counts[-1]]),
+        few, many = ((n, _by_algo(groups[(suite, n, "optimal")])) for n in counts)
+        contrast = demo_contrast(suite, few, many,
                                  reps=IMPROVEMENT_REPS if reps is None else reps,
                                  seed=seed_for(seed, "contrast", suite))
         boards[keys.index((suite, counts[0], "optimal"))]["demo_contrast"] = contrast

@@ -260,6 +260,13 @@ def _describe_diff(diff: dict[str, tuple[Any, Any]]) -> str:
     return ", ".join(f"{k}={have!r} (this sweep: {want!r})" for k, (have, want) in diff.items())
 
 
+def suite_cell(suite: str, task: str, algo: str, demos: int, seed: int, demo_quality: str = "optimal") -> Cell:
+    """The cell a sweep of ``suite`` makes for one (task, algorithm, demonstrations, seed)."""
+    (cell,) = grid(SweepConfig(results="", suite=suite, tasks=[task], algos=[algo], demos=[demos], seeds=[seed],
+                               demo_quality=demo_quality))
+    return cell
+
+
 def record_suite(record: dict[str, Any]) -> str:
     """The suite whose protocol a run record follows, else ``custom``: the first suite that
     lists its task at exactly its frame budget and source of demonstrations
@@ -289,8 +296,7 @@ def _record_suite(key: str, task: str, demo_task: str | None) -> str:
     for name in suites_of(spec(task).id, run["frames"], spec(demo_task).id if demo_task else None):
         algo = run["algo"] if ours else SUITES[name].algos[0]  # theirs: the protocol of any of ours
         try:
-            (cell,) = grid(SweepConfig(results="", suite=name, tasks=[task], algos=[algo], demos=[run["demos"]],
-                                       seeds=[run["seed"]], demo_quality=run.get("demo_quality", "optimal")))
+            cell = suite_cell(name, task, algo, run["demos"], run["seed"], run.get("demo_quality", "optimal"))
         except PagarBenchError:  # no cell of a sweep could be this run (e.g. 0 demonstrations)
             continue
         diff = _settings_diff(run, cell.run)

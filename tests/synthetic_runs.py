@@ -48,15 +48,14 @@ def _run_settings(task: str, algo: str, seed: int, demos: int, frames: int, epis
     is one (so the record is ranked on that suite's board), else two checkpoints of
     ``episodes`` held-out episodes (the custom board)."""
     from pagar_bench.algorithms import ALGORITHMS  # only here: spawned fake workers would pay for torch
-    from pagar_bench.sweep import SweepConfig, grid
+    from pagar_bench.sweep import suite_cell
     from pagar_bench.tasks.suites import SUITES, suites_of
     from pagar_bench.training import RunConfig
 
     suites = suites_of(task, frames)
     if suites:  # an algorithm of somebody else's follows the protocol of one of ours
         ours = algo if algo in ALGORITHMS else SUITES[suites[0]].algos[0]
-        (cell,) = grid(SweepConfig(results="", suite=suites[0], tasks=[task], algos=[ours], demos=[demos],
-                                   seeds=[seed]))
+        cell = suite_cell(suites[0], task, ours, demos, seed)
         return {**dataclasses.asdict(cell.run), "algo": algo, **({} if algo in ALGORITHMS else {"overrides": {}})}
     return dataclasses.asdict(RunConfig(algo=algo, task=task, demos=demos, frames=frames, seed=seed,
                                         eval_every=max(frames // 2, 1), eval_episodes=episodes,
