@@ -13,9 +13,13 @@ else. A learned reward is only informative where it beats the constant cost.
 
     python benchmarks/transfer.py                      # DoorKey-5x5, 100k frames, 3 seeds
     python benchmarks/transfer.py --table-only         # aggregate what has landed
+    # the leaderboard's own rewards (a sweep's artifacts), e.g. DoorKey-6x6's PAGAR-GAIL:
+    python benchmarks/transfer.py --task PAGAR/DoorKey-6x6-v0 --artifacts runs/minigrid/artifacts \
+        --sources pagar-gail,constant-cost,env-reward --seeds 2,3 --frames 300000
 
 One JSON per retrain in ``benchmarks/results/transfer/`` (finished ones are skipped), the
-table in ``benchmarks/results/transfer.json``.
+table in ``benchmarks/results/transfer.json`` for DoorKey-5x5 (the README's) and in
+``transfer_<task>.json`` for any other task.
 """
 
 from __future__ import annotations
@@ -36,9 +40,12 @@ DISCRIMINATORS = {"gail", "vail", "pagar-gail", "pagar-vail"}
 CONTROLS = ["env-reward", "constant-cost"]
 
 
-def _reward_dir(task: str, algo: str, demos: int, seed: int) -> Path:
-    """The saved reward of a quality-bar run: the sweep's artifacts, or the older runs/sanity/."""
+def _reward_dir(task: str, algo: str, demos: int, seed: int, artifacts: Path | None = None) -> Path:
+    """The saved reward of a run: in ``artifacts`` (a sweep's artifacts folder) if given, else
+    the quality-bar sweep's artifacts or the older runs/sanity/."""
     name = f"{task.split('/')[-1]}__{algo}__{demos}demos__seed{seed}"
+    if artifacts is not None:
+        return artifacts / name / "reward"
     for base in (RESULTS / "sanity" / "artifacts", ROOT / "runs" / "sanity"):
         if (base / name / "reward").is_dir():
             return base / name / "reward"
@@ -61,7 +68,13 @@ def cell_name(task: str, cell: dict) -> str:
     return f"{task.split('/')[-1]}__{cell['source']}__{reading}__seed{cell['seed']}"
 
 
-def run_cell(task: str, demos: int, frames: int, episodes: int, cell: dict) -> dict:
+def table_path(results: Path, task: str) -> Path:
+    """Where a task's table goes: ``transfer.json`` for the README's DoorKey-5x5."""
+    short = task.split("/")[-1]
+    return results / ("transfer.json" if short == "DoorKey-5x5-v0" else f"transfer_{short}.json")
+
+
+def run_cell(task: str, demos: int, frames: int, episodes: int, cell: dict, artifacts: Path | None = None) -> dict:
     import gymnasium as gym
     import torch
 
@@ -88,13 +101,15 @@ def run_cell(task: str, demos: int, frames: int, episodes: int, cell: dict) -> d
         final = evaluate(model, t, episodes=episodes).to_dict()
         record = {"frames": int(model.num_timesteps), "final": {k: v for k, v in final.items() if k != "seeds"}}
     else:
-        source_dir = _reward_dir(task, source, demos, seed)
+        source_dir = _reward_dir(task, source, demos, seed, artifacts)
         if not source_dir.is_dir():
-            raise FileNotFoundError(f"{source_dir} is missing: run `python benchmarks/sanity.py --preset bar` first")
+            hint = "" if artifacts else ": run `python benchmarks/sanity.py --preset bar` first"
+            raise FileNotFoundError(f"{source_dir} is missing{hint}")
         record = retrain(source_dir, task, algo="ppo", frames=frames, seed=seed, eval_episodes=episodes,
                          transform=cell["transform"])
         record.pop("_model", None)
-        record["reward"] = str(source_dir.relative_to(ROOT))
+        where = source_dir.resolve()
+        record["reward"] = str(where.relative_to(ROOT) if where.is_relative_to(ROOT) else where)
     record.update({"task": task, "cell": cell, "wall_time_s": round(time.time() - start, 1)})
     return record
 
@@ -122,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=100, help="held-out episodes per retrain")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--sources", help=f"comma-separated subset of {', '.join(SOURCES + CONTROLS)}")
+    parser.add_argument("--artifacts", type=Path, help="take the rewards from this sweep artifacts folder "
+                        "(e.g. runs/minigrid/artifacts) instead of the quality-bar runs'")
     parser.add_argument("--table-only", action="store_true")
     parser.add_argument("--results", type=Path, default=RESULTS, help="where the JSONs go")
     args = parser.parse_args(argv)
@@ -135,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.table_only and todo:
         print(f"{len(todo)} retrains to do, {args.workers} at a time", flush=True)
         with ProcessPoolExecutor(args.workers) as pool:
-            futures = {pool.submit(run_cell, args.task, args.demos, args.frames, args.episodes, c): c for c in todo}
+            futures = {pool.submit(run_cell, args.task, args.demos, args.frames, args.episodes, c, args.artifacts): c
+                       for c in todo}
             for fut in as_completed(futures):
                 cell = futures[fut]
                 try:
@@ -143,14 +161,16 @@ def main(argv: list[str] | None = None) -> int:
                 except FileNotFoundError as e:
                     print(f"skipped {cell_name(args.task, cell)}: {e}", flush=True)
                     continue
-                rec["config"] = {"frames": args.frames, "episodes": args.episodes, "demos": args.demos}
+                rec["config"] = {"frames": args.frames, "episodes": args.episodes, "demos": args.demos,
+                                 "artifacts": str(args.artifacts) if args.artifacts else None}
                 write_json_atomic(out_dir / f"{cell_name(args.task, cell)}.json", rec, indent=1)
                 print(f"{cell_name(args.task, cell)}: success {rec['final']['success_rate']:.2f} "
                       f"({rec['wall_time_s']:.0f} s)", flush=True)
     result = aggregate(args.task, out_dir, seeds)
     result["config"] = {"frames": args.frames, "episodes": args.episodes, "demos": args.demos, "seeds": seeds,
+                        "rewards": str(args.artifacts) if args.artifacts else "the quality-bar runs'",
                         "retrainer": "SB3 PPO, pagar_bench.retrain defaults (16 envs, the paper's MiniGrid settings)"}
-    write_json_atomic(args.results / "transfer.json", result, indent=1)
+    write_json_atomic(table_path(args.results, args.task), result, indent=1)
     print(f"\nfresh SB3 PPO, {args.frames:,} frames on the reward alone, {args.task}; held-out success, mean +- std")
     print(f"{'reward':16s} {'read as':16s} {'success':>14s} {'seeds':>6s}")
     for row in result["rows"]:

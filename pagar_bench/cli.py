@@ -256,8 +256,11 @@ def _cmd_publish(args: argparse.Namespace) -> int:
 def _cmd_submit(args: argparse.Namespace) -> int:
     from pagar_bench.publish import PUBLISH_COMMAND, publish, submit
 
-    added, present = submit(args.results, args.into)
+    added, present, boards = submit(args.results, args.into)
     print(f"{len(added)} run(s) added to {args.into}/runs" + (f", {len(present)} already there" if present else ""))
+    for name in added:
+        board, why = boards[name]
+        print(f"  {name}: board {board}" + (f" ({why})" if why else ""))
     if args.publish:
         publish(args.into, args.into, reps=args.reps)
         print(f"regenerated {args.into}")

@@ -49,7 +49,7 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, NamedTuple, Sequence
 
 from pagar_bench import stats
 from pagar_bench.errors import PagarBenchError
@@ -187,7 +187,17 @@ def add_records(records: Sequence[dict[str, Any]], into: str | os.PathLike, *, r
     return added, present
 
 
-def submit(path: str | os.PathLike, into: str | os.PathLike = "leaderboards") -> tuple[list[str], list[str]]:
+class Submitted(NamedTuple):
+    """What :func:`submit` did: the cells added, those already there, and for each of them
+    (board, why): the board it is ranked on and, for ``custom``, why it is not a suite's
+    (:func:`pagar_bench.sweep.record_placement`)."""
+
+    added: list[str]
+    present: list[str]
+    boards: dict[str, tuple[str, str]]
+
+
+def submit(path: str | os.PathLike, into: str | os.PathLike = "leaderboards") -> Submitted:
     """Validate the external results in ``path`` (one record or a list) and add them to
     ``into/runs/<suite>``. Raises :class:`~pagar_bench.records.InvalidRunError` naming the first
     problem; nothing is added unless everything is valid."""
@@ -205,7 +215,10 @@ def submit(path: str | os.PathLike, into: str | os.PathLike = "leaderboards") ->
         if len(encoded) > (1 << 20):
             raise InvalidRunError(f"{path}: run {i}: {len(encoded):,} bytes, more than the 1 MiB a record may have")
     file_by_suite(Path(into) / "runs")
-    return add_records(records, into)
+    from pagar_bench.sweep import record_placement
+
+    added, present = add_records(records, into)
+    return Submitted(added, present, {record_cell_name(r): record_placement(r) for r in records})
 
 
 # ---------------------------------------------------------------------------------- plots

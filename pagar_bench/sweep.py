@@ -280,31 +280,47 @@ def record_suite(record: dict[str, Any]) -> str:
     schema leaves them optional). ``checkpoint_every`` is not a setting: it only says how
     often a run saved itself. One consequence: a learner default changed later (a tuned
     hyperparameter) moves the records made before it to the custom board, as it makes a
-    sweep run their cells again."""
+    sweep run their cells again. :func:`record_placement` also says why."""
+    return record_placement(record)[0]
+
+
+def record_placement(record: dict[str, Any]) -> tuple[str, str]:
+    """(board, why): :func:`record_suite`'s answer and, for ``custom``, the reason in words
+    (no suite runs the task at that budget, or the settings that differ from each suite's
+    cell that does); ``""`` for a suite."""
     key = json.dumps([record["run"], record.get("learner_config")], sort_keys=True)
-    return _record_suite(key, record["task"], record["run"].get("demo_task"))
+    return _record_placement(key, record["task"], record["run"].get("demo_task"))
 
 
 @functools.lru_cache(maxsize=4096)
-def _record_suite(key: str, task: str, demo_task: str | None) -> str:
+def _record_placement(key: str, task: str, demo_task: str | None) -> tuple[str, str]:
     from pagar_bench.algorithms import ALGORITHMS
     from pagar_bench.tasks import spec
     from pagar_bench.tasks.suites import CUSTOM, SUITES, suites_of
 
     run, learner_config = json.loads(key)
     ours = run["algo"] in ALGORITHMS
-    for name in suites_of(spec(task).id, run["frames"], spec(demo_task).id if demo_task else None):
+    task_id, source = spec(task).id, spec(demo_task).id if demo_task else None
+    reasons = []
+    for name in suites_of(task_id, run["frames"], source):
         algo = run["algo"] if ours else SUITES[name].algos[0]  # theirs: the protocol of any of ours
         try:
             cell = suite_cell(name, task, algo, run["demos"], run["seed"], run.get("demo_quality", "optimal"))
-        except PagarBenchError:  # no cell of a sweep could be this run (e.g. 0 demonstrations)
+        except PagarBenchError as e:  # no cell of a sweep could be this run (e.g. 0 demonstrations)
+            reasons.append(f"{name}: {e}")
             continue
         diff = _settings_diff(run, cell.run)
         if not ours:  # what a submission leaves out of its settings (the schema lets it) is not held against it
             diff = {k: v for k, v in diff.items() if k in run and k not in ("algo", "overrides")}
-        if not (diff or (ours and _learner_diff({"learner_config": learner_config}, cell.run))):
-            return name
-    return CUSTOM
+        if ours:
+            diff.update(_learner_diff({"learner_config": learner_config}, cell.run))
+        if not diff:
+            return name, ""
+        reasons.append(f"{name}: " + _describe_diff(diff).replace("(this sweep:", "(the suite's:"))
+    if not reasons:
+        source_text = f" from {source}'s demonstrations" if source and source != task_id else ""
+        reasons.append(f"no suite runs {task_id} at {run['frames']:,} frames{source_text}")
+    return CUSTOM, "; ".join(reasons)
 
 
 def _stale_checkpoint(workdir: Path, wanted: Any) -> dict[str, tuple[Any, Any]]:

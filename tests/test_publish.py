@@ -150,7 +150,8 @@ def test_submit_adds_valid_runs_and_the_cli_publishes_them(tmp_path, capsys):
     sub = tmp_path / "submission.json"
     sub.write_text(json.dumps(_grid(algos=("my-method",), seeds=[0, 1])))
     assert main(["submit", str(sub), "--into", str(out), "--publish", "--reps", str(REPS)]) == 0
-    assert "4 run(s) added" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "4 run(s) added" in printed and "DoorKey-6x6-v0__my-method__10demos__seed1: board minigrid-small\n" in printed
     assert (out / "runs" / "minigrid-small" / "DoorKey-6x6-v0__my-method__10demos__seed1.json").is_file()
     assert "my-method" in (out / "README.md").read_text()
     assert main(["submit", str(sub), "--into", str(out)]) == 0  # the same again: nothing new

@@ -170,6 +170,19 @@ def test_a_run_at_a_suites_budget_but_not_with_its_settings_is_ranked_on_the_cus
     assert stats.board_key(other) == ("custom", 10, "optimal")
 
 
+def test_a_custom_runs_placement_says_why_it_is_not_the_suites():
+    from pagar_bench.sweep import record_placement
+
+    base = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=600_000)
+    assert record_placement(base) == ("minigrid", "")
+    board, why = record_placement({**base, "run": {**base["run"], "eval_episodes": 5}})
+    # each suite that runs the task at that budget, with what differs from its cell
+    assert board == "custom" and why == ("minigrid: eval_episodes=5 (the suite's: 30); "
+                                         "doorkey6: eval_episodes=5 (the suite's: 30)")
+    board, why = record_placement(make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=1234))
+    assert board == "custom" and why == "no suite runs PAGAR/DoorKey-6x6-v0 at 1,234 frames"
+
+
 def test_what_does_not_change_a_runs_protocol_keeps_it_on_the_suites_board():
     base = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=600_000)
     # how often it saved itself; its own task named as the source of its demonstrations
