@@ -4,8 +4,9 @@ Two layers, in rliable's style (STYLE.md):
 
 - **Array functions** (:func:`aggregates`, :func:`improvement`, :func:`profiles`,
   :func:`sample_efficiency`) take ``{algorithm: scores[run, task]}`` (or
-  ``[run, task, checkpoint]``) and return plain numbers, calling rliable's own metrics and
-  its stratified bootstrap; nothing else is estimated here.
+  ``[run, task, checkpoint]``) and return plain numbers: rliable's metrics on rliable's
+  stratified-bootstrap resamples, the same bits as its ``get_interval_estimates`` (see Speed);
+  nothing else is estimated here.
 - **Boards** (:func:`analyse`): the run records grouped into leaderboards and turned into
   those matrices. A board is one suite at one demonstration setting (count and quality):
   the setting is an experimental condition, not a task, so it is never averaged over.
@@ -51,7 +52,11 @@ Decisions:
   and :func:`score_distribution` here perform the *same* numpy operations (the same
   partition and mean; the same Mann-Whitney U, counted pairwise, which is exact in
   floating point for halves), so they give the same bits; the tests check them, and the
-  intervals, against rliable's functions called directly.
+  intervals, against rliable's functions called directly. The bootstraps draw rliable's
+  own resamples from the seeded global RNG, but in a few calls instead of one or two per
+  resample (:func:`bootstrap`, :func:`_interleaved_draws`), and compute a board's
+  statistics on all of them at once: publishing the 106 records of the MiniGrid boards
+  went from 4m42 to 55 s (2 busy cores), every file byte for byte the same.
 - ``reps`` is configurable (default: 2000, rliable's default for profiles, and
   ``IMPROVEMENT_REPS`` for P(X > Y); a number given is used for every bootstrap); tests use less.
 """
@@ -124,12 +129,62 @@ def aggregate_metrics(scores: np.ndarray) -> np.ndarray:
     return np.array([iqm(scores), metrics.aggregate_mean(scores), metrics.aggregate_optimality_gap(scores)])
 
 
-def _interval(func: Callable[..., np.ndarray], scores: Any, reps: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    from rliable import library
+def _aggregate_metrics_batched(stack: np.ndarray) -> np.ndarray:
+    """:func:`aggregate_metrics` of each ``stack[rep]``, the same numpy reductions row by row."""
+    flat = stack.reshape(len(stack), -1)
+    return np.stack([iqm(flat, axis=1), np.mean(np.mean(stack, axis=1), axis=1),
+                     1 - np.mean(np.minimum(flat, 1), axis=1)], axis=1)
 
+
+def mean_score(scores: np.ndarray) -> np.ndarray:
+    """rliable's ``aggregate_mean``: the mean over tasks of each task's mean over runs."""
+    return np.mean(np.mean(scores, axis=0), axis=0)
+
+
+def _batched(func: Callable[..., np.ndarray]) -> Callable[..., np.ndarray] | None:
+    """The version of ``func`` that takes a stack of resamples ``[rep, run, task, ...]``, if any."""
+    return {aggregate_metrics: _aggregate_metrics_batched,
+            mean_score: lambda stack: np.mean(np.mean(stack, axis=1), axis=1)[:, None],
+            iqm_over_checkpoints: lambda stack: np.stack(
+                [iqm(stack[..., k].reshape(len(stack), -1), axis=1) for k in range(stack.shape[-1])], axis=1),
+            }.get(func)
+
+
+def _interval(func: Callable[..., np.ndarray], scores: Any, reps: int, seed: int,
+              batched: Callable[..., np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``func``'s point estimate and 95% interval over ``scores[run, task, ...]``: what
+    ``rliable.library.get_interval_estimates`` returns for it, seeded (see :func:`bootstrap`)."""
+    scores = np.asarray(scores, dtype=float)
+    resampled = bootstrap(func, scores, reps, seed, batched)
+    ci = np.array([percentile_interval(resampled[:, i]) for i in range(resampled.shape[1])]).T  # arch's, column by column
+    return np.atleast_1d(np.asarray(func(scores), dtype=float)), ci
+
+
+BOOTSTRAP_CHUNK = 2048  # resamples held in memory at once
+
+
+def bootstrap(func: Callable[..., np.ndarray], scores: np.ndarray, reps: int, seed: int,
+              batched: Callable[..., np.ndarray] | None = None) -> np.ndarray:
+    """``func`` on each of ``reps`` resamples of rliable's stratified bootstrap, seeded:
+    ``[rep, ...]``. The same resamples as ``rliable.library.StratifiedBootstrap`` draws from
+    numpy's global RNG (an index into the runs for every entry of ``scores``, one resample
+    per call: drawn here a chunk of resamples per call, the same numbers), and ``func`` on
+    each as arch's bootstrap calls it, without arch's per-resample bookkeeping. The
+    statistics of the boards (:func:`aggregate_metrics`, :func:`mean_score`,
+    :func:`iqm_over_checkpoints`, :func:`score_distribution`) are computed for a whole chunk
+    at once by the same numpy reductions row by row (``batched``: such a version of another
+    ``func``). The tests check the bits against rliable."""
+    n = scores.shape[0]
+    strata = tuple(np.ogrid[tuple(slice(x) for x in (0, *scores.shape[1:]))][1:])
+    batched = batched or _batched(func)
+    out = []
     with seeded(seed):
-        point, ci = library.get_interval_estimates({"x": scores}, func, reps=reps)
-    return np.atleast_1d(np.asarray(point["x"], dtype=float)), np.asarray(ci["x"], dtype=float).reshape(2, -1)
+        for start in range(0, reps, BOOTSTRAP_CHUNK):
+            drawn = np.random.randint(0, n, size=(min(BOOTSTRAP_CHUNK, reps - start), *scores.shape))
+            stack = scores[(drawn, *strata)]
+            out.append(batched(stack) if batched else
+                       np.array([np.atleast_1d(np.asarray(func(x), dtype=float)) for x in stack]))
+    return np.concatenate(out)
 
 
 def aggregates(scores: Mapping[str, np.ndarray], *, reps: int = DEFAULT_REPS, seed: int = 0,
@@ -157,7 +212,7 @@ def task_means(scores: Mapping[str, np.ndarray], *, reps: int = DEFAULT_REPS, se
         rows = []
         for t in range(s.shape[1]):
             name = str(t) if tasks is None else tasks[t]
-            point, ci = _interval(metrics.aggregate_mean, s[:, [t]], reps, seed_for(seed, "task", name, algo))
+            point, ci = _interval(mean_score, s[:, [t]], reps, seed_for(seed, "task", name, algo))
             rows.append((float(point[0]), float(ci[0, 0]), float(ci[1, 0])))
         out[algo] = rows
     return out
@@ -196,10 +251,7 @@ def improvement_resamples(scores_x: np.ndarray, scores_y: np.ndarray, reps: int,
             drawn = np.random.randint(0, n_x, size=(reps, 2, n_x, tasks))
             ix, iy = drawn[:, 0], drawn[:, 1]
         else:
-            ix, iy = np.empty((reps, n_x, tasks), dtype=int), np.empty((reps, n_y, tasks), dtype=int)
-            for r in range(reps):
-                ix[r] = np.random.randint(0, n_x, size=(n_x, tasks))
-                iy[r] = np.random.randint(0, n_y, size=(n_y, tasks))
+            ix, iy = _interleaved_draws((n_x, tasks), (n_y, tasks), reps)
 
     def counts(idx: np.ndarray, n: int) -> np.ndarray:  # [rep, task, run]: times each run was drawn
         flat = idx + n * (np.arange(tasks)[None, None, :] + tasks * np.arange(reps)[:, None, None])
@@ -208,6 +260,48 @@ def improvement_resamples(scores_x: np.ndarray, scores_y: np.ndarray, reps: int,
     wins = (x.T[:, :, None] > y.T[:, None, :]) + 0.5 * (x.T[:, :, None] == y.T[:, None, :])  # [task, x run, y run]
     u = np.einsum("rti,tij,rtj->rt", counts(ix, n_x), wins, counts(iy, n_y))
     return np.mean(u / (n_x * n_y), axis=1)
+
+
+_DRAW_MARGIN = 1.1  # words drawn per expected word (too few: more are drawn)
+
+
+def _interleaved_draws(shape_x: tuple[int, int], shape_y: tuple[int, int], reps: int) -> tuple[np.ndarray, np.ndarray]:
+    """What ``reps`` rounds of ``randint(0, shape_x[0], shape_x)`` then ``randint(0, shape_y[0],
+    shape_y)`` draw from numpy's global RNG, ``[rep, *shape]`` each, in a few calls instead of
+    ``2 * reps``. numpy's legacy bounded integers of a range n take one 32-bit word a draw,
+    masked to the next power of two and rejected if not below n (no word for n = 1): the
+    words are drawn at once, and each resample's x and y runs of accepted words are found by
+    following where the previous one ended. The tests check it against the rep-by-rep calls."""
+    sides = [(n, n * tasks, (1 << (n - 1).bit_length()) - 1) for n, tasks in (shape_x, shape_y)]
+    expected = sum(size * (mask + 1) / n for n, size, mask in sides if n > 1)  # words per resample
+    words = np.empty(0, dtype=np.uint64)
+    while True:  # too few words: draw more (the stream runs on where the draw stopped)
+        words = np.concatenate([words, np.random.randint(0, 2**32, size=int(_DRAW_MARGIN * expected * reps) + 64,
+                                                         dtype=np.uint64)])
+        found = []  # per side: accepted values, accepted words before each word, positions of the accepted
+        for n, size, mask in sides:
+            values = (words & np.uint64(mask)).astype(np.int64)
+            accepted = values < n
+            before = np.concatenate([[0], np.cumsum(accepted)])
+            found.append((values[accepted], before, np.flatnonzero(accepted).tolist(), before.tolist()))
+        starts, p = ([], []), 0
+        try:
+            for _ in range(reps):
+                for side, (n, size, _) in enumerate(sides):
+                    starts[side].append(p)
+                    if n > 1:  # just after this side's size-th accepted word from p
+                        positions, before = found[side][2:]
+                        p = positions[before[p] + size - 1] + 1
+        except IndexError:
+            continue
+        break
+    out = []
+    for (n, size, _), (values, before, _, _), begin, shape in zip(sides, found, starts, (shape_x, shape_y)):
+        if n == 1:
+            out.append(np.zeros((reps, *shape), dtype=np.int64))
+        else:
+            out.append(values[before[np.array(begin)][:, None] + np.arange(size)].reshape(reps, *shape))
+    return out[0], out[1]
 
 
 def improvement(scores: Mapping[str, np.ndarray], *, reps: int = IMPROVEMENT_REPS, seed: int = 0
@@ -232,17 +326,14 @@ def score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
 
 def profiles(scores: Mapping[str, np.ndarray], taus: Sequence[float] = PROFILE_TAUS, *, reps: int = DEFAULT_REPS,
              seed: int = 0) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Performance profiles (fraction of runs scoring above each tau): ``{algo: (profile, low, high)}``."""
-    from rliable import library
-
+    """Performance profiles (fraction of runs scoring above each tau): ``{algo: (profile, low, high)}``,
+    rliable's ``create_performance_profile`` with :func:`score_distribution` (its default, faster)."""
     taus = np.asarray(taus, dtype=float)
     out = {}
     for algo in sorted(scores):
-        with seeded(seed_for(seed, "profile", algo)):
-            prof, ci = library.create_performance_profile({algo: np.asarray(scores[algo], dtype=float)}, taus,
-                                                          custom_profile_func=score_distribution, reps=reps)
-        out[algo] = (np.asarray(prof[algo], dtype=float), np.asarray(ci[algo][0], dtype=float),
-                     np.asarray(ci[algo][1], dtype=float))
+        prof, ci = _interval(lambda s: score_distribution(s, taus), scores[algo], reps, seed_for(seed, "profile", algo),
+                             batched=lambda stack: (stack.reshape(len(stack), -1, 1) > taus).mean(axis=1))
+        out[algo] = (prof, ci[0], ci[1])
     return out
 
 

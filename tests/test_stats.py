@@ -347,6 +347,19 @@ def test_a_claim_is_checked_on_its_own_tasks_only():
     assert transfer.tasks == ("PAGAR/SimpleCrossingS9N2-v0", "PAGAR/SimpleCrossingS9N3-v0")  # not FourRooms
 
 
+@pytest.mark.parametrize("margin", [stats._DRAW_MARGIN, 0.01])  # 0.01: words run out, more are drawn
+@pytest.mark.parametrize("shape", [((5, 2), (3, 2)), ((1, 3), (4, 3)), ((4, 1), (1, 1)), ((10, 2), (9, 2)), ((2, 7), (7, 7))])
+def test_interleaved_draws_are_the_rep_by_rep_draws(monkeypatch, shape, margin):
+    monkeypatch.setattr(stats, "_DRAW_MARGIN", margin)
+    (shape_x, shape_y), reps = shape, 300
+    np.random.seed(4)
+    one_by_one = [(np.random.randint(0, shape_x[0], size=shape_x), np.random.randint(0, shape_y[0], size=shape_y))
+                  for _ in range(reps)]
+    np.random.seed(4)
+    ix, iy = stats._interleaved_draws(shape_x, shape_y, reps)
+    assert np.array_equal(ix, [a for a, _ in one_by_one]) and np.array_equal(iy, [b for _, b in one_by_one])
+
+
 @pytest.mark.parametrize("shape", [((5, 1), (5, 1)), ((5, 2), (5, 2)), ((3, 3), (5, 3)), ((10, 2), (7, 2))])
 @pytest.mark.parametrize("levels", [None, 4])
 def test_improvement_interval_gives_rliables_bits(shape, levels):
