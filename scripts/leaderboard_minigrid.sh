@@ -2,8 +2,9 @@
 # The paper's MiniGrid leaderboard (issue 8): suites minigrid (DoorKey-6x6 and
 # SimpleCrossingS9N1, 1 and 10 demos) and minigrid-transfer (S9N1's demos, learned on S9N2,
 # S9N3, FourRooms), all six algorithms, as resumable sweeps in an order that gives a useful
-# board early: 5 seeds of each stage first, then seeds 5-9. After every stage the results are
-# published into leaderboards/ and the README's tables refreshed; commit what landed.
+# board early: 5 seeds of each stage first (one task at a time), then seeds 5-9. After every
+# stage the results are published into leaderboards/ and the README's tables refreshed;
+# commit what landed.
 #
 # Days on 2 cores. Kill it at any moment (Ctrl-C, kill -9) and run it again: finished runs are
 # never redone, the runs in flight resume from their last checkpoint. Extra arguments go to
@@ -53,7 +54,11 @@ for seeds in 0-4 5-9; do
         pagar-bench sweep --suite minigrid --tasks "$task" --seeds "$seeds" --results "$RESULTS/minigrid" "$@"
         publish
     done
-    pagar-bench sweep --suite minigrid-transfer --seeds "$seeds" --results "$RESULTS/minigrid-transfer" "$@"
-    publish
+    # task by task, the claim's tasks first, so each task's verdict lands as soon as it can
+    for task in PAGAR/SimpleCrossingS9N2-v0 PAGAR/SimpleCrossingS9N3-v0 PAGAR/FourRooms-v0; do
+        pagar-bench sweep --suite minigrid-transfer --tasks "$task" --seeds "$seeds" \
+            --results "$RESULTS/minigrid-transfer" "$@"
+        publish
+    done
 done
 git -C "$(dirname "$OUT")" status --short "$OUT" README.md

@@ -157,17 +157,25 @@ def table_throughput() -> str:
 
 
 def table_transfer() -> str:
-    t = _load("transfer.json")
-    if not t or not t["rows"]:
+    """One table per task measured: DoorKey-5x5's (``transfer.json``) first, then ``transfer_<task>.json``."""
+    tables = [t for t in [_load("transfer.json")] + [_load(p.name) for p in sorted(RESULTS.glob("transfer_*.json"))]
+              if t and t["rows"]]
+    if not tables:
         return "_not measured yet: run `python benchmarks/transfer.py`_"
-    c = t["config"]
-    rows = ["| reward | read as | held-out success (mean ± std) | seeds |", "|---|---|---|---|"]
-    for r in t["rows"]:
-        rows.append(f"| {r['reward']} | {r['read as']} | {r['success_mean']:.2f} ± {r['success_std']:.2f} | {r['seeds']} |")
-    return ("\n".join(rows) + f"\n\nA fresh SB3 PPO trained for {c['frames']:,} frames on {t['task']} with the saved "
-            f"reward alone ({c['demos']} demos behind each reward, {c['episodes']} held-out episodes each); controls: "
-            "the task's own sparse reward and a constant cost of -1 per step. Produced by "
-            "`python benchmarks/transfer.py` from the quality-bar runs' rewards.")
+    out = []
+    for t in tables:
+        c = t["config"]
+        rows = ["| reward | read as | held-out success (mean ± std) | seeds |", "|---|---|---|---|"]
+        for r in t["rows"]:
+            rows.append(f"| {r['reward']} | {r['read as']} | {r['success_mean']:.2f} ± {r['success_std']:.2f} | "
+                        f"{r['seeds']} |")
+        source = c.get("rewards", "the quality-bar runs'")
+        source = "the quality-bar runs' rewards" if source == "the quality-bar runs'" else f"the rewards in `{source}`"
+        out.append("\n".join(rows) + f"\n\nA fresh SB3 PPO trained for {c['frames']:,} frames on {t['task']} with the "
+                   f"saved reward alone ({c['demos']} demos behind each reward, {c['episodes']} held-out episodes "
+                   "each); controls: the task's own sparse reward and a constant cost of -1 per step. Produced by "
+                   f"`python benchmarks/transfer.py` from {source}.")
+    return "\n\n".join(out)
 
 
 def table_ablation(name: str) -> str:
