@@ -269,39 +269,47 @@ def _interleaved_draws(shape_x: tuple[int, int], shape_y: tuple[int, int], reps:
     """What ``reps`` rounds of ``randint(0, shape_x[0], shape_x)`` then ``randint(0, shape_y[0],
     shape_y)`` draw from numpy's global RNG, ``[rep, *shape]`` each, in a few calls instead of
     ``2 * reps``. numpy's legacy bounded integers of a range n take one 32-bit word a draw,
-    masked to the next power of two and rejected if not below n (no word for n = 1): the
-    words are drawn at once, and each resample's x and y runs of accepted words are found by
-    following where the previous one ended. The tests check it against the rep-by-rep calls."""
+    masked to the next power of two and rejected if not below n (no word for n = 1). The
+    words are drawn a chunk of resamples at a time; for every word, where a side's draw
+    starting there would end is computed at once, and the resamples' starts follow from one
+    another; the words a chunk did not use begin the next one. The tests check it against
+    the rep-by-rep calls."""
     sides = [(n, n * tasks, (1 << (n - 1).bit_length()) - 1) for n, tasks in (shape_x, shape_y)]
     expected = sum(size * (mask + 1) / n for n, size, mask in sides if n > 1)  # words per resample
+    out: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
     words = np.empty(0, dtype=np.uint64)
-    while True:  # too few words: draw more (the stream runs on where the draw stopped)
-        words = np.concatenate([words, np.random.randint(0, 2**32, size=int(_DRAW_MARGIN * expected * reps) + 64,
-                                                         dtype=np.uint64)])
-        found = []  # per side: accepted values, accepted words before each word, positions of the accepted
-        for n, size, mask in sides:
-            values = (words & np.uint64(mask)).astype(np.int64)
-            accepted = values < n
-            before = np.concatenate([[0], np.cumsum(accepted)])
-            found.append((values[accepted], before, np.flatnonzero(accepted).tolist(), before.tolist()))
-        starts, p = ([], []), 0
-        try:
-            for _ in range(reps):
-                for side, (n, size, _) in enumerate(sides):
-                    starts[side].append(p)
-                    if n > 1:  # just after this side's size-th accepted word from p
-                        positions, before = found[side][2:]
-                        p = positions[before[p] + size - 1] + 1
-        except IndexError:
-            continue
-        break
-    out = []
-    for (n, size, _), (values, before, _, _), begin, shape in zip(sides, found, starts, (shape_x, shape_y)):
-        if n == 1:
-            out.append(np.zeros((reps, *shape), dtype=np.int64))
-        else:
-            out.append(values[before[np.array(begin)][:, None] + np.arange(size)].reshape(reps, *shape))
-    return out[0], out[1]
+    for done in range(0, reps, BOOTSTRAP_CHUNK):
+        chunk = min(BOOTSTRAP_CHUNK, reps - done)
+        while True:  # too few words: draw more (the stream runs on where the draw stopped)
+            words = np.concatenate([words, np.random.randint(0, 2**32, size=int(_DRAW_MARGIN * expected * chunk) + 64,
+                                                             dtype=np.uint64)])
+            found, ends = [], []  # per side: accepted values and how many come before each word; draw ends
+            for n, size, mask in sides:
+                values = (words & np.uint64(mask)).astype(np.int64)
+                accepted = values < n
+                before = np.concatenate([[0], np.cumsum(accepted)])
+                positions = np.append(np.flatnonzero(accepted) + 1, -1)  # -1: past the words drawn
+                found.append((values[accepted], before))
+                ends.append(np.arange(len(before)) if n == 1 else
+                            positions[np.minimum(before + size - 1, len(positions) - 1)])
+            after_x = ends[0]
+            # a whole resample (x then y) from each word; -1 where it runs past the words drawn
+            step = np.where(after_x >= 0, ends[1][after_x], -1).tolist()
+            starts, p = [], 0
+            for _ in range(chunk):
+                starts.append(p)
+                p = step[p]
+                if p < 0:
+                    break
+            if p >= 0:
+                break
+        x_starts = np.array(starts)
+        for side, begin in enumerate((x_starts, after_x[x_starts])):
+            (n, size, _), (values, before), shape = sides[side], found[side], (shape_x, shape_y)[side]
+            out[side].append(np.zeros((chunk, *shape), dtype=np.int64) if n == 1 else
+                             values[before[begin][:, None] + np.arange(size)].reshape(chunk, *shape))
+        words = words[p:]
+    return np.concatenate(out[0]), np.concatenate(out[1])
 
 
 def improvement(scores: Mapping[str, np.ndarray], *, reps: int = IMPROVEMENT_REPS, seed: int = 0
