@@ -13,11 +13,12 @@ else. A learned reward is only informative where it beats the constant cost.
 
     python benchmarks/transfer.py                      # DoorKey-5x5, 100k frames, 3 seeds
     python benchmarks/transfer.py --table-only         # aggregate what has landed
-    # the leaderboard's own rewards (a sweep's artifacts), e.g. DoorKey-6x6's PAGAR-GAIL:
+    # the leaderboard's own rewards (a sweep's artifacts), e.g. DoorKey-6x6's PAGAR ones:
     python benchmarks/transfer.py --task PAGAR/DoorKey-6x6-v0 --artifacts runs/minigrid/artifacts \
-        --sources pagar-gail,constant-cost,env-reward --seeds 2,3 --frames 300000
+        --sources pagar-gail,pagar-vail,constant-cost,env-reward --seeds 2,3,4 --frames 300000
 
-One JSON per retrain in ``benchmarks/results/transfer/`` (finished ones are skipped), the
+One JSON per retrain in ``benchmarks/results/transfer/`` (finished ones are skipped; one made
+with other settings than the command's is refused, not mixed into its table), the
 table in ``benchmarks/results/transfer.json`` for DoorKey-5x5 (the README's) and in
 ``transfer_<task>.json`` for any other task.
 """
@@ -128,6 +129,21 @@ def aggregate(task: str, out_dir: Path, seeds: list[int]) -> dict:
     return {"benchmark": "transfer", "task": task, "rows": table}
 
 
+def clashes(task: str, out_dir: Path, seeds: list[int], settings: dict) -> list[str]:
+    """The finished retrains of the table's cells made with other settings than ``settings``
+    (frames, episodes, demos, the rewards' folder; the controls use no reward): a table of
+    them would mix experiments under one caption."""
+    out = []
+    for cell in plan(task, 0, seeds):
+        path = out_dir / f"{cell_name(task, cell)}.json"
+        if path.is_file():
+            made = {"artifacts": None, **json.loads(path.read_text()).get("config", {})}
+            keys = [k for k in settings if not (k == "artifacts" and cell["source"] in CONTROLS)]
+            if any(made.get(k) != settings[k] for k in keys):
+                out.append(f"{path.name} ({', '.join(f'{k}={made.get(k)!r}' for k in keys)})")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", default="PAGAR/DoorKey-5x5-v0")
@@ -148,6 +164,14 @@ def main(argv: list[str] | None = None) -> int:
     out_dir = args.results / "transfer"
     out_dir.mkdir(parents=True, exist_ok=True)
     sources = args.sources.split(",") if args.sources else None
+    settings = {"frames": args.frames, "episodes": args.episodes, "demos": args.demos,
+                "artifacts": str(args.artifacts) if args.artifacts else None}
+    clash = clashes(args.task, out_dir, seeds, settings)
+    if clash:
+        print(f"{out_dir} holds retrains of this table made with other settings than "
+              f"{', '.join(f'{k}={v!r}' for k, v in settings.items())}: {'; '.join(clash)}. "
+              "Give the settings they were made with, or another --results folder.", file=sys.stderr)
+        return 2
     todo = [c for c in plan(args.task, args.demos, seeds, sources) if not (out_dir / f"{cell_name(args.task, c)}.json").is_file()]
     if not args.table_only and todo:
         print(f"{len(todo)} retrains to do, {args.workers} at a time", flush=True)
@@ -161,8 +185,7 @@ def main(argv: list[str] | None = None) -> int:
                 except FileNotFoundError as e:
                     print(f"skipped {cell_name(args.task, cell)}: {e}", flush=True)
                     continue
-                rec["config"] = {"frames": args.frames, "episodes": args.episodes, "demos": args.demos,
-                                 "artifacts": str(args.artifacts) if args.artifacts else None}
+                rec["config"] = settings
                 write_json_atomic(out_dir / f"{cell_name(args.task, cell)}.json", rec, indent=1)
                 print(f"{cell_name(args.task, cell)}: success {rec['final']['success_rate']:.2f} "
                       f"({rec['wall_time_s']:.0f} s)", flush=True)

@@ -56,7 +56,7 @@ Decisions:
   own resamples from the seeded global RNG, but in a few calls instead of one or two per
   resample (:func:`bootstrap`, :func:`_interleaved_draws`), and compute a board's
   statistics on all of them at once: publishing the 106 records of the MiniGrid boards
-  went from 4m42 to 55 s (2 busy cores), every file byte for byte the same.
+  went from 4m42 to 45 s (2 busy cores), every file byte for byte the same.
 - ``reps`` is configurable (default: 2000, rliable's default for profiles, and
   ``IMPROVEMENT_REPS`` for P(X > Y); a number given is used for every bootstrap); tests use less.
 """
@@ -160,7 +160,8 @@ def _interval(func: Callable[..., np.ndarray], scores: Any, reps: int, seed: int
     return np.atleast_1d(np.asarray(func(scores), dtype=float)), ci
 
 
-BOOTSTRAP_CHUNK = 2048  # resamples held in memory at once
+BOOTSTRAP_CHUNK = 2048  # resamples drawn at once, at most
+BOOTSTRAP_ELEMENTS = 1 << 22  # resampled scores held at once, at most (~64 MB with their indices)
 
 
 def bootstrap(func: Callable[..., np.ndarray], scores: np.ndarray, reps: int, seed: int,
@@ -171,16 +172,19 @@ def bootstrap(func: Callable[..., np.ndarray], scores: np.ndarray, reps: int, se
     per call: drawn here a chunk of resamples per call, the same numbers), and ``func`` on
     each as arch's bootstrap calls it, without arch's per-resample bookkeeping. The
     statistics of the boards (:func:`aggregate_metrics`, :func:`mean_score`,
-    :func:`iqm_over_checkpoints`, :func:`score_distribution`) are computed for a whole chunk
-    at once by the same numpy reductions row by row (``batched``: such a version of another
-    ``func``). The tests check the bits against rliable."""
+    :func:`iqm_over_checkpoints`; :func:`profiles` passes its own) are computed for a whole
+    chunk at once by the same numpy reductions row by row (``batched``: such a version of
+    ``func``). A chunk holds ``BOOTSTRAP_ELEMENTS`` resampled scores at most. The tests check
+    the bits against rliable."""
     n = scores.shape[0]
     strata = tuple(np.ogrid[tuple(slice(x) for x in (0, *scores.shape[1:]))][1:])
+    check_reps(reps)
     batched = batched or _batched(func)
+    chunk = max(1, min(BOOTSTRAP_CHUNK, BOOTSTRAP_ELEMENTS // max(scores.size, 1)))
     out = []
     with seeded(seed):
-        for start in range(0, reps, BOOTSTRAP_CHUNK):
-            drawn = np.random.randint(0, n, size=(min(BOOTSTRAP_CHUNK, reps - start), *scores.shape))
+        for start in range(0, reps, chunk):
+            drawn = np.random.randint(0, n, size=(min(chunk, reps - start), *scores.shape))
             stack = scores[(drawn, *strata)]
             out.append(batched(stack) if batched else
                        np.array([np.atleast_1d(np.asarray(func(x), dtype=float)) for x in stack]))
@@ -204,8 +208,6 @@ def task_means(scores: Mapping[str, np.ndarray], *, reps: int = DEFAULT_REPS, se
     """Per task: the mean over runs with its bootstrap 95% interval, ``{algo: [per task]}``;
     ``tasks`` names the columns (seeding each task's interval by its name, so that it does not
     move when the board ranks over other tasks), else they are seeded by their index."""
-    from rliable import metrics
-
     out = {}
     for algo in sorted(scores):
         s = np.asarray(scores[algo], dtype=float)
@@ -228,7 +230,7 @@ def improvement_interval(scores_x: np.ndarray, scores_y: np.ndarray, reps: int, 
     floating point: integers and halves), so ``reps`` in the tens of thousands take a second
     where rliable's per-resample calls take minutes. The tests check the bits against rliable.
     With unequal run counts the two sides' draws interleave with different ranges, so they are
-    drawn resample by resample (a few seconds for 50,000)."""
+    drawn as rliable interleaves them (:func:`_interleaved_draws`)."""
     return (probability_of_improvement(scores_x, scores_y),
             *percentile_interval(improvement_resamples(scores_x, scores_y, reps, seed)))
 
@@ -243,6 +245,7 @@ def percentile_interval(resampled: np.ndarray) -> tuple[float, float]:
 def improvement_resamples(scores_x: np.ndarray, scores_y: np.ndarray, reps: int, seed: int) -> np.ndarray:
     """P(X > Y) on each of ``reps`` seeded stratified-bootstrap resamples (see
     :func:`improvement_interval`)."""
+    check_reps(reps)
     x = np.asarray(scores_x, dtype=float)
     y = np.asarray(scores_y, dtype=float)
     (n_x, tasks), n_y = x.shape, y.shape[0]

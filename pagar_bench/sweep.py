@@ -255,9 +255,9 @@ def _learner_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any,
     return {f"learner.{k}": (have[k], v) for k, v in want.items() if k in have and have[k] != v}
 
 
-def _describe_diff(diff: dict[str, tuple[Any, Any]]) -> str:
+def _describe_diff(diff: dict[str, tuple[Any, Any]], wanted_by: str = "this sweep") -> str:
     """``key=recorded (this sweep: wanted), ...`` for a settings diff."""
-    return ", ".join(f"{k}={have!r} (this sweep: {want!r})" for k, (have, want) in diff.items())
+    return ", ".join(f"{k}={have!r} ({wanted_by}: {want!r})" for k, (have, want) in diff.items())
 
 
 def suite_cell(suite: str, task: str, algo: str, demos: int, seed: int, demo_quality: str = "optimal") -> Cell:
@@ -316,10 +316,10 @@ def _record_placement(key: str, task: str, demo_task: str | None) -> tuple[str, 
             diff.update(_learner_diff({"learner_config": learner_config}, cell.run))
         if not diff:
             return name, ""
-        reasons.append(f"{name}: " + _describe_diff(diff).replace("(this sweep:", "(the suite's:"))
+        reasons.append(f"{name}: " + _describe_diff(diff, "the suite's"))
     if not reasons:
-        source_text = f" from {source}'s demonstrations" if source and source != task_id else ""
-        reasons.append(f"no suite runs {task_id} at {run['frames']:,} frames{source_text}")
+        source_text = f"{source}'s" if source and source != task_id else "its own"
+        reasons.append(f"no suite runs {task_id} at {run['frames']:,} frames from {source_text} demonstrations")
     return CUSTOM, "; ".join(reasons)
 
 

@@ -5,6 +5,7 @@ import pytest
 from rliable import library, metrics
 
 from pagar_bench import stats
+from pagar_bench.errors import PagarBenchError
 from synthetic_runs import make_record
 
 REPS = 200
@@ -70,6 +71,18 @@ def test_profiles_and_sample_efficiency_match_rliable():
     point, ci = library.get_interval_estimates(
         curves, lambda s: np.array([metrics.aggregate_iqm(s[..., k]) for k in range(s.shape[-1])]), reps=REPS)
     assert np.array_equal(eff["x"][0], point["x"]) and np.array_equal(eff["x"][1], ci["x"][0])
+
+
+def test_bootstraps_across_chunks_give_rliables_bits(monkeypatch):
+    monkeypatch.setattr(stats, "BOOTSTRAP_ELEMENTS", 7 * 10 * 2)  # chunks of 7 resamples
+    scores = {"a": _scores(8, runs=10, levels=4)}
+    reps = 50
+    np.random.seed(stats.seed_for(3, "aggregates", "success", "a"))
+    point, ci = library.get_interval_estimates(scores, stats.aggregate_metrics, reps=reps)
+    got = stats.aggregates(scores, reps=reps, seed=3)["a"]
+    assert [got[m] for m in stats.AGGREGATE_METRICS] == [(point["a"][i], ci["a"][0][i], ci["a"][1][i]) for i in range(3)]
+    with pytest.raises(PagarBenchError, match="positive integer"):
+        stats.improvement_interval(scores["a"], scores["a"][:3], 0, 0)
 
 
 def test_bootstraps_leave_the_callers_rng_alone_and_do_not_depend_on_the_other_algorithms():
@@ -180,7 +193,7 @@ def test_a_custom_runs_placement_says_why_it_is_not_the_suites():
     assert board == "custom" and why == ("minigrid: eval_episodes=5 (the suite's: 30); "
                                          "doorkey6: eval_episodes=5 (the suite's: 30)")
     board, why = record_placement(make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=1234))
-    assert board == "custom" and why == "no suite runs PAGAR/DoorKey-6x6-v0 at 1,234 frames"
+    assert board == "custom" and why == "no suite runs PAGAR/DoorKey-6x6-v0 at 1,234 frames from its own demonstrations"
 
 
 def test_what_does_not_change_a_runs_protocol_keeps_it_on_the_suites_board():
@@ -351,7 +364,7 @@ def test_a_claim_is_checked_on_its_own_tasks_only():
 @pytest.mark.parametrize("shape", [((5, 2), (3, 2)), ((1, 3), (4, 3)), ((4, 1), (1, 1)), ((10, 2), (9, 2)), ((2, 7), (7, 7))])
 def test_interleaved_draws_are_the_rep_by_rep_draws(monkeypatch, shape, margin):
     monkeypatch.setattr(stats, "_DRAW_MARGIN", margin)
-    (shape_x, shape_y), reps = shape, 300
+    (shape_x, shape_y), reps = shape, 2 * stats.BOOTSTRAP_CHUNK + 1  # words carried from chunk to chunk
     np.random.seed(4)
     one_by_one = [(np.random.randint(0, shape_x[0], size=shape_x), np.random.randint(0, shape_y[0], size=shape_y))
                   for _ in range(reps)]
