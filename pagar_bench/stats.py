@@ -505,11 +505,14 @@ def demo_contrast(suite: str, few: tuple[int, Mapping[str, Mapping[str, list[dic
     for claim in SUITES[suite].claims if suite in SUITES else ():
         pair = (claim.candidate, claim.baseline)
         ran = [t for t in claim.tasks if all(b.get(a, {}).get(t) for _, b in (few, many) for a in pair)]
-        # as the claim rows: each task, then all of them once every one has runs
-        out += [_contrast_row(claim, few, many, [t], reps=reps, seed=seed) for t in ran]
-        if len(claim.tasks) > 1 and len(ran) == len(claim.tasks):
-            out.append(_contrast_row(claim, few, many, ran, reps=reps, seed=seed))
+        out += [_contrast_row(claim, few, many, tasks, reps=reps, seed=seed) for tasks in _claim_rows(claim, ran)]
     return out
+
+
+def _claim_rows(claim: Any, ran: list[str]) -> list[list[str]]:
+    """The task sets a claim gets a row on: each claimed task with runs, then all of them
+    once every one has runs (when it claims more than one)."""
+    return [[t] for t in ran] + ([ran] if len(claim.tasks) > 1 and len(ran) == len(claim.tasks) else [])
 
 
 def _contrast_row(claim: Any, few: tuple[int, Mapping[str, Mapping[str, list[dict[str, Any]]]]],
@@ -560,9 +563,7 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
         missing = [f"{a} on {short_task(t)}" for t in unrun for a in pair if not by_algo.get(a, {}).get(t)]
         if not ran:  # an algorithm with no run at all is named alone
             missing = [a for a in pair if not any(by_algo.get(a, {}).get(t) for t in claim.tasks)] or missing
-        out += [_claim_row(claim, by_algo, [t], reps=reps, seed=seed) for t in ran]
-        if len(claim.tasks) > 1 and not unrun:
-            out.append(_claim_row(claim, by_algo, ran, reps=reps, seed=seed))
+        out += [_claim_row(claim, by_algo, tasks, reps=reps, seed=seed) for tasks in _claim_rows(claim, ran)]
         if unrun:  # the claim's tasks without runs of both sides: said, not silently dropped
             out.append({**_claim_head(claim), "on": [], "final": None, "area": None, "runs": None,
                         "verdict": "not run yet", "missing": missing})
