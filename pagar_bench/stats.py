@@ -129,22 +129,22 @@ def aggregate_metrics(scores: np.ndarray) -> np.ndarray:
     return np.array([iqm(scores), metrics.aggregate_mean(scores), metrics.aggregate_optimality_gap(scores)])
 
 
+def mean_score(scores: np.ndarray, axis: int = 0) -> np.ndarray:
+    """rliable's ``aggregate_mean``: the mean over tasks of each task's mean over runs
+    (``axis``: the runs' axis, 1 for a stack of resamples)."""
+    return np.mean(np.mean(scores, axis=axis), axis=axis)
+
+
 def _aggregate_metrics_batched(stack: np.ndarray) -> np.ndarray:
     """:func:`aggregate_metrics` of each ``stack[rep]``, the same numpy reductions row by row."""
     flat = stack.reshape(len(stack), -1)
-    return np.stack([iqm(flat, axis=1), np.mean(np.mean(stack, axis=1), axis=1),
-                     1 - np.mean(np.minimum(flat, 1), axis=1)], axis=1)
-
-
-def mean_score(scores: np.ndarray) -> np.ndarray:
-    """rliable's ``aggregate_mean``: the mean over tasks of each task's mean over runs."""
-    return np.mean(np.mean(scores, axis=0), axis=0)
+    return np.stack([iqm(flat, axis=1), mean_score(stack, axis=1), 1 - np.mean(np.minimum(flat, 1), axis=1)], axis=1)
 
 
 def _batched(func: Callable[..., np.ndarray]) -> Callable[..., np.ndarray] | None:
     """The version of ``func`` that takes a stack of resamples ``[rep, run, task, ...]``, if any."""
     return {aggregate_metrics: _aggregate_metrics_batched,
-            mean_score: lambda stack: np.mean(np.mean(stack, axis=1), axis=1)[:, None],
+            mean_score: lambda stack: mean_score(stack, axis=1)[:, None],
             iqm_over_checkpoints: lambda stack: np.stack(
                 [iqm(stack[..., k].reshape(len(stack), -1), axis=1) for k in range(stack.shape[-1])], axis=1),
             }.get(func)

@@ -255,6 +255,12 @@ def _learner_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any,
     return {f"learner.{k}": (have[k], v) for k, v in want.items() if k in have and have[k] != v}
 
 
+def _record_diff(record: dict[str, Any], wanted: Any) -> dict[str, tuple[Any, Any]]:
+    """The run and learner settings on which a record differs from the cell ``wanted`` (a
+    RunConfig) would make: :func:`_settings_diff` and :func:`_learner_diff` together."""
+    return {**_settings_diff(record["run"], wanted), **_learner_diff(record, wanted)}
+
+
 def _describe_diff(diff: dict[str, tuple[Any, Any]], wanted_by: str = "this sweep") -> str:
     """``key=recorded (this sweep: wanted), ...`` for a settings diff."""
     return ", ".join(f"{k}={have!r} ({wanted_by}: {want!r})" for k, (have, want) in diff.items())
@@ -309,11 +315,10 @@ def _record_placement(key: str, task: str, demo_task: str | None) -> tuple[str, 
         except PagarBenchError as e:  # no cell of a sweep could be this run (e.g. 0 demonstrations)
             reasons.append(f"{name}: {e}")
             continue
-        diff = _settings_diff(run, cell.run)
-        if not ours:  # what a submission leaves out of its settings (the schema lets it) is not held against it
-            diff = {k: v for k, v in diff.items() if k in run and k not in ("algo", "overrides")}
         if ours:
-            diff.update(_learner_diff({"learner_config": learner_config}, cell.run))
+            diff = _record_diff({"run": run, "learner_config": learner_config}, cell.run)
+        else:  # what a submission leaves out of its settings (the schema lets it) is not held against it
+            diff = {k: v for k, v in _settings_diff(run, cell.run).items() if k in run and k not in ("algo", "overrides")}
         if not diff:
             return name, ""
         reasons.append(f"{name}: " + _describe_diff(diff, "the suite's"))
@@ -382,7 +387,7 @@ def plan(root: str | os.PathLike, cells: Sequence[Cell], log: Callable[[str], No
             quarantined.append(cell.name)
             todo.append(cell)
             continue
-        diff = _settings_diff(record["run"], cell.run) or _learner_diff(record, cell.run)
+        diff = _record_diff(record, cell.run)
         if diff:
             conflicts.append((path, diff))
         else:

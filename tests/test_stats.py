@@ -73,6 +73,16 @@ def test_profiles_and_sample_efficiency_match_rliable():
     assert np.array_equal(eff["x"][0], point["x"]) and np.array_equal(eff["x"][1], ci["x"][0])
 
 
+@pytest.mark.parametrize("runs", [3, 10])
+def test_task_means_match_rliable_called_directly(runs):
+    matrix = _scores(9, runs=runs, levels=None if runs == 3 else 7)
+    ours = stats.task_means({"a": matrix}, reps=REPS, seed=2, tasks=["t0", "t1"])["a"]
+    for t, name in enumerate(["t0", "t1"]):
+        np.random.seed(stats.seed_for(2, "task", name, "a"))
+        point, ci = library.get_interval_estimates({"a": matrix[:, [t]]}, metrics.aggregate_mean, reps=REPS)
+        assert ours[t] == (point["a"], ci["a"][0], ci["a"][1])
+
+
 def test_bootstraps_across_chunks_give_rliables_bits(monkeypatch):
     monkeypatch.setattr(stats, "BOOTSTRAP_ELEMENTS", 7 * 10 * 2)  # chunks of 7 resamples
     scores = {"a": _scores(8, runs=10, levels=4)}
