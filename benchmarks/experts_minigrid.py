@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 import pagar_bench  # noqa: F401  (registers the PAGAR/* ids)
+from pagar_bench.acceptance import play_episode
 from pagar_bench.experts.minigrid import MiniGridPlanner
 from pagar_bench.tasks import eval_seeds
 from pagar_bench.tasks.minigrid import MINIGRID_TASKS
@@ -31,19 +32,17 @@ def evaluate(task: str, seeds: list[int]) -> dict:
     planner = MiniGridPlanner(env)
     successes, lengths, returns = [], [], []
     plan_time, calls = 0.0, 0
+
+    def timed(obs):
+        nonlocal plan_time, calls
+        t0 = time.perf_counter()
+        action = planner(obs)
+        plan_time += time.perf_counter() - t0
+        calls += 1
+        return action
+
     for seed in seeds:
-        obs, _ = env.reset(seed=seed)
-        length, ret = 0, 0.0
-        while True:
-            t0 = time.perf_counter()
-            action = planner(obs)
-            plan_time += time.perf_counter() - t0
-            calls += 1
-            obs, reward, terminated, truncated, info = env.step(action)
-            length += 1
-            ret += float(reward)
-            if terminated or truncated:
-                break
+        ret, length, info = play_episode(env, timed, seed)
         successes.append(bool(info["is_success"]))
         lengths.append(length)
         returns.append(ret)

@@ -87,20 +87,44 @@ def _is_sb3_model(policy: Any) -> bool:
     return isinstance(policy, BaseAlgorithm)
 
 
-def play_episode(env: gym.Env, act: Callable[[Any], Any], seed: int) -> tuple[float, int, dict]:
+@dataclass
+class EpisodeTrace:
+    """What :func:`play_episode` saw, step by step: ``observations`` holds the reset
+    observation and then each step's (one more than ``actions`` and ``rewards``)."""
+
+    observations: list = field(default_factory=list)
+    actions: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+    terminated: bool = False
+    truncated: bool = False
+
+
+def play_episode(env: gym.Env, act: Callable[[Any], Any], seed: int,
+                 trace: EpisodeTrace | None = None) -> tuple[float, int, dict]:
     """Play one episode of ``env`` from ``reset(seed=seed)``, acting ``act(obs)``.
 
-    Returns ``(return, length, info of the last step)``. The one single-env rollout loop:
-    held-out evaluation (:func:`evaluate`), the locomotion trainer's checkpoint evaluation,
-    the experts benchmark, the tests; noise or checks on the action go into ``act``.
+    Returns ``(return, length, info of the last step)``; with ``trace`` (an empty
+    :class:`EpisodeTrace`) the episode's observations, actions and rewards are kept in it too.
+    The one single-env rollout loop: held-out evaluation (:func:`evaluate`), recording
+    demonstrations (:func:`pagar_bench.demos.record`), the locomotion trainer's checkpoint
+    evaluation, the experts benchmark, the tests; noise or checks on the action go into ``act``.
     """
     obs, _ = env.reset(seed=seed)
+    if trace is not None:
+        trace.observations.append(obs)
     total, length = 0.0, 0
     while True:
-        obs, reward, terminated, truncated, info = env.step(act(obs))
+        action = act(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
         length += 1
+        if trace is not None:
+            trace.observations.append(obs)
+            trace.actions.append(np.asarray(action))
+            trace.rewards.append(float(reward))
         if terminated or truncated:
+            if trace is not None:
+                trace.terminated, trace.truncated = bool(terminated), bool(truncated)
             return total, length, info
 
 

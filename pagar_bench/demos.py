@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 from pagar_bench import spaces as space_desc
+from pagar_bench.acceptance import EpisodeTrace, play_episode
 from pagar_bench.errors import CorruptFileError, PagarBenchError, UntrustedFileError
 from pagar_bench.files import ARCHIVE_ERRORS, atomic_file, parse_json_limited
 from pagar_bench.policy import add_noise, as_action_fn
@@ -405,6 +406,10 @@ def record(
         raise PagarBenchError(f"got {len(episode_seeds)} seeds for {episodes} episodes")
     rng = np.random.default_rng(seed)
     act = as_action_fn(policy, env, task, deterministic=deterministic, rng=rng)
+
+    def noisy(obs: Any) -> Any:
+        return add_noise(act(obs), env.action_space, epsilon, rng)
+
     trajectories: list[Trajectory] = []
     passed_over: list[int] = []
     bar = None
@@ -416,16 +421,8 @@ def record(
         for episode_seed in episode_seeds:
             if len(trajectories) == episodes:
                 break
-            obs, _ = env.reset(seed=int(episode_seed))
-            observations, actions, rewards = [obs], [], []
-            terminated = truncated = False
-            info: dict = {}
-            while not (terminated or truncated):
-                action = add_noise(act(obs), env.action_space, epsilon, rng)
-                obs, reward, terminated, truncated, info = env.step(action)
-                observations.append(obs)
-                actions.append(np.asarray(action))
-                rewards.append(float(reward))
+            trace = EpisodeTrace()
+            _, _, info = play_episode(env, noisy, int(episode_seed), trace)
             success = info.get("is_success")
             if successful_only and success is None:
                 raise PagarBenchError(f"{task_id} does not report success (info['is_success']): its successful "
@@ -434,11 +431,11 @@ def record(
                 passed_over.append(int(episode_seed))
                 continue
             trajectories.append(Trajectory(
-                observations=np.stack(observations),
-                actions=np.stack(actions),
-                rewards=np.asarray(rewards, dtype=np.float32),
-                terminated=bool(terminated),
-                truncated=bool(truncated),
+                observations=np.stack(trace.observations),
+                actions=np.stack(trace.actions),
+                rewards=np.asarray(trace.rewards, dtype=np.float32),
+                terminated=trace.terminated,
+                truncated=trace.truncated,
                 seed=int(episode_seed),
                 success=success,
             ))

@@ -75,3 +75,26 @@ def test_batched_evaluation_of_an_sb3_model_matches_one_env_at_a_time():
     many = evaluate(model, TASK, episodes=12, n_envs=5, deterministic=True)
     assert one.to_dict() == many.to_dict()
     assert one.mean_length > 0
+
+
+def test_play_episode_keeps_a_trace_that_matches_its_return():
+    import numpy as np
+
+    from pagar_bench.acceptance import EpisodeTrace, play_episode
+    from pagar_bench.policy import as_action_fn
+    from pagar_bench.tasks import spec
+
+    task = spec(TASK)
+    env = task.make()
+    act = as_action_fn("expert", env, task, deterministic=True, rng=np.random.default_rng(0))
+    trace = EpisodeTrace()
+    total, length, info = play_episode(env, act, 7, trace)
+    assert info["is_success"] and trace.terminated and not trace.truncated
+    assert len(trace.actions) == len(trace.rewards) == length == len(trace.observations) - 1
+    assert sum(trace.rewards) == pytest.approx(total) and total > 0
+    again = play_episode(env, act, 7)  # no trace: the same episode
+    assert again[:2] == (total, length)
+    first, _ = env.reset(seed=7)
+    assert np.array_equal(trace.observations[0]["image"] if isinstance(first, dict) else trace.observations[0],
+                          first["image"] if isinstance(first, dict) else first)
+    env.close()
