@@ -230,6 +230,14 @@ def _label(text: str, limit: int = 40) -> str:
     return text.replace("\\", "\\\\").replace("$", r"\$")
 
 
+def _fit(fig: Any, text: str) -> str:
+    """A 10 pt title wrapped to ``fig``'s width (a one-task figure is narrow)."""
+    import textwrap
+
+    per_line = max(int(fig.get_figwidth() * 12.5), 20)  # characters of 10 pt text an inch, about
+    return "\n".join(textwrap.wrap(text, per_line))
+
+
 def _save(fig: Any, path: Path) -> None:
     import matplotlib.pyplot as plt
 
@@ -265,7 +273,8 @@ def plot_intervals(board: dict[str, Any], path: Path) -> None:
         ax.grid(axis="x", alpha=0.3)
     axes[0][0].set_yticks(ys)
     axes[0][0].set_yticklabels([_label(e["algo"]) for e in entries])
-    fig.suptitle(_label(board["title"], 80) + ": 95% stratified-bootstrap CIs (acceptable runs: Wilson)", fontsize=10)
+    fig.suptitle(_fit(fig, _label(board["title"], 80) + ": 95% stratified-bootstrap CIs (acceptable runs: Wilson)"),
+                 fontsize=10)
     fig.tight_layout()
     _save(fig, path)
 
@@ -286,7 +295,7 @@ def plot_profiles(board: dict[str, Any], path: Path) -> None:
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower left")
-    ax.set_title(_label(board["title"], 80) + ": performance profiles", fontsize=10)
+    ax.set_title(_fit(fig, _label(board["title"], 80) + ": performance profiles"), fontsize=10)
     fig.tight_layout()
     _save(fig, path)
 
@@ -325,7 +334,7 @@ def plot_sample_efficiency(board: dict[str, Any], path: Path) -> None:
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper left")
-    fig.suptitle(_label(board["title"], 80) + ": sample efficiency (IQM, 95% CI)", fontsize=10)
+    fig.suptitle(_fit(fig, _label(board["title"], 80) + ": sample efficiency (IQM, 95% CI)"), fontsize=10)
     fig.tight_layout()
     _save(fig, path)
 
@@ -352,7 +361,7 @@ def plot_task_curves(board: dict[str, Any], path: Path) -> None:
         ax.legend(fontsize=7, loc="lower right")
     axes[0][0].set_ylabel("IQM held-out success rate")
     axes[0][0].set_ylim(-0.02, 1.02)
-    fig.suptitle(_label(board["title"], 80) + ": each task against protagonist frames (runs in brackets)",
+    fig.suptitle(_fit(fig, _label(board["title"], 80) + ": each task against protagonist frames (runs in brackets)"),
                  fontsize=10)
     fig.tight_layout()
     _save(fig, path)
@@ -380,7 +389,7 @@ def plot_improvement(board: dict[str, Any], path: Path) -> None:
     ax.set_xlabel("Y (baseline)")
     ax.set_ylabel("X (candidate)")
     fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label="P(X > Y)")
-    ax.set_title(_label(board["title"], 60) + ": probability of improvement", fontsize=10)
+    fig.suptitle(_fit(fig, _label(board["title"], 80) + ": probability of improvement"), fontsize=10)
     fig.tight_layout()
     _save(fig, path)
 

@@ -650,6 +650,18 @@ def _protagonist_x(runs: Sequence[dict[str, Any]], budget: int | None = None) ->
             for v in np.mean([curve_at_fractions(r, "protagonist_frames", budget=budget) for r in runs], axis=0)]
 
 
+def _demo_source(records: Iterable[dict[str, Any]]) -> str | None:
+    """The one other task every run of ``records`` learns from (transfer), else None."""
+    from pagar_bench.tasks import spec
+
+    def source(record: dict[str, Any]) -> str | None:
+        other = record["run"].get("demo_task")
+        return None if other is None or spec(other).id == spec(record["task"]).id else spec(other).id
+
+    sources = {source(r) for r in records}
+    return sources.pop() if len(sources) == 1 else None
+
+
 def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], *, reps: int | None = None,
                   seed: int = 0) -> dict[str, Any]:
     """Everything one leaderboard shows, as plain JSON-able data (see the module doc).
@@ -753,6 +765,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     return {
         "suite": suite, "demos": n_demos, "quality": quality,
         "title": f"{suite}, {n_demos} demonstration{'s' if n_demos != 1 else ''}"
+                 + (f" of {source.removeprefix('PAGAR/')}" if (source := _demo_source(records)) else "")
                  + ("" if quality == "optimal" else f" ({quality})"),
         "tasks": tasks,
         "reps": reps, "improvement_reps": improvement_reps, "seed": seed,

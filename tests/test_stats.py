@@ -479,3 +479,20 @@ def test_a_custom_boards_task_curve_reads_runs_of_two_budgets_up_to_the_shorter(
     assert stats.per_task_rows(same)[0][3] == "1,000"
     with pytest.raises(PagarBenchError, match="a curve of 1,000 frames read up to 2,000"):
         stats.curve_at_fractions(records[0], budget=2000)
+
+
+def test_a_board_whose_runs_all_learn_from_another_tasks_demonstrations_says_whose():
+    s9n1 = "PAGAR/SimpleCrossingS9N1-v0"
+
+    def transfer(seed, source=s9n1):
+        record = make_record("PAGAR/SimpleCrossingS9N2-v0", "gail", seed, frames=1000)
+        return {**record, "run": {**record["run"], "demo_task": source}}
+
+    (board,) = stats.analyse([transfer(0), transfer(1)], reps=REPS)
+    assert board["title"] == "custom, 10 demonstrations of SimpleCrossingS9N1-v0"
+    # its own task named as the source is not a transfer; a mix of sources names none
+    (own,) = stats.analyse([transfer(0, "PAGAR/SimpleCrossingS9N2-v0")], reps=REPS)
+    assert own["title"] == "custom, 10 demonstrations"
+    (mixed,) = stats.analyse([transfer(0), make_record("PAGAR/SimpleCrossingS9N2-v0", "gail", 1, frames=1000)],
+                             reps=REPS)
+    assert mixed["title"] == "custom, 10 demonstrations"
