@@ -472,6 +472,11 @@ def suite_progress(suite: str, published: Iterable[dict[str, Any]]) -> str:
             f"{len(s.seeds)} seeds)")
     if done >= planned:
         return f"{grid}; complete."
+    held = {frozenset(v) for v in seeds.values()}
+    if len(held) == 1 and done:  # every cell the same seeds: say which
+        (same,) = held
+        return (f"{grid}; partial: every cell (task x algorithm x demonstrations) has {len(same)} of the "
+                f"{len(s.seeds)} planned seeds ({stats.seed_list(same)}).")
     per_task = []
     for task in s.tasks:
         counts = sorted(len(seeds[(task, a, d)]) for a in s.algos for d in s.demos)
@@ -615,7 +620,8 @@ def _board_html(board: dict[str, Any]) -> str:
     values = [[("" if v is None else v) for v in row] for row in values]
     parts = [f'<section id="{_e(slug)}">', f"<h2>{_e(board['title'])}</h2>",
              f"<p>Tasks: {_e(', '.join(stats.short_task(t) for t in board['tasks']))}. Ranked by IQM of the final "
-             f"held-out success rate over runs and tasks, 95% stratified-bootstrap intervals "
+             f"held-out success rate over runs and tasks (unrounded: {_e(stats.RANK_TIES)}), 95% stratified-bootstrap "
+             f"intervals "
              f"({_e(stats.resamples_text(board))}); acceptable runs with a Wilson interval.</p>",
              _html_table(stats.LEADERBOARD_COLUMNS, stats.leaderboard_rows(board), numeric=(0, 2, 3, 4, 5, 6, 7, 8, 9),
                          values=values, table_id=f"leaderboard-{slug}", algo_columns=(1,))]
@@ -625,10 +631,11 @@ def _board_html(board: dict[str, Any]) -> str:
     waiting = stats.partial_tasks_text(board)
     if waiting:
         parts.append(f"<p>{_e(waiting)}</p>")
-    per_values = [[r["task"], r["algo"], r["runs"], r["budget"], r["success"][0], r["acceptable"],
-                   "" if r["normalised_return"] is None else r["normalised_return"]] for r in board["per_task"]]
+    per_values = [[r["task"], r["algo"], r["runs"], r["budget"], r.get("protagonist_frames", [""])[0],
+                   r["success"][0], r["acceptable"], "" if r["normalised_return"] is None else r["normalised_return"]]
+                  for r in board["per_task"]]
     parts += ["<h3>Per task</h3>",
-              _html_table(stats.PER_TASK_COLUMNS, stats.per_task_rows(board), numeric=(2, 3, 4, 5, 6),
+              _html_table(stats.PER_TASK_COLUMNS, stats.per_task_rows(board), numeric=(2, 3, 4, 5, 6, 7),
                           values=per_values, table_id=f"tasks-{slug}", algo_columns=(1,))]
     if len(entries) > 1:
         header, rows = stats.improvement_rows(board)
@@ -637,8 +644,8 @@ def _board_html(board: dict[str, Any]) -> str:
     claim_rows = stats.claim_rows([board])
     if claim_rows:
         parts += ["<h3>What the paper claims, and what our runs say</h3>",
-                  *[f"<blockquote>{_e(c['statement'])} ({_e(c['source'])})</blockquote>"
-                    for c in board["claims"][:1]],
+                  *[f"<blockquote>{_e(stats.claim_quote(c))}</blockquote>" for c in board["claims"][:1]],
+                  *([f"<p><strong>{_e(short)}</strong></p>"] if (short := stats.claims_in_short([board])) else []),
                   f"<p>{_e(stats.CLAIMS_EXPLAINED)}</p>",
                   _html_table(stats.CLAIM_COLUMNS, claim_rows, sortable=False, table_id=f"claims-{slug}")]
     contrast = stats.contrast_table([board])

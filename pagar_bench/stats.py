@@ -401,7 +401,7 @@ def board_key(record: dict[str, Any]) -> tuple[str, int, str]:
     return record_suite(record), record["demos"]["episodes"], record["run"].get("demo_quality", "optimal")
 
 
-def _seed_list(seeds: Iterable[int]) -> str:
+def seed_list(seeds: Iterable[int]) -> str:
     """[0, 1, 2, 5] -> "0-2, 5"."""
     seeds = sorted(set(seeds))
     parts, i = [], 0
@@ -423,11 +423,15 @@ MIN_CLAIM_RUNS = 5  # runs per task of each side before a claim gets a verdict
 
 def verdict(p: Sequence[float], null: float = 0.5) -> str:
     """What a P(candidate > baseline) with its 95% CI says of "the candidate is better"
-    (``null``: the value of no difference; 0 for a difference of two such P)."""
+    (``null``: the value of no difference; 0 for a difference of two such P): supported when
+    the CI lies above ``null``, contradicted below, tied when every resample is ``null``
+    exactly (both sides' runs all at one score), inconclusive otherwise (the CI holds ``null``)."""
     if p[1] > null:
         return "supported"
     if p[2] < null:
         return "contradicted"
+    if p[0] == p[1] == p[2] == null:
+        return "tied"
     return "inconclusive"
 
 
@@ -478,8 +482,8 @@ def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any
     """One claim checked over ``tasks`` (every one of which both algorithms have run)."""
     matrices, runs, matched_frames = _claim_scores(claim, by_algo, tasks)
     p = {k: improvement_interval(*matrices[k], reps, _claim_seed(seed, claim, k, tasks)) for k in CLAIM_READINGS}
-    said = (f"final: {verdict(p['final'])}; sooner: {verdict(p['area'])}; at equal protagonist frames: "
-            f"{verdict(p['matched'])}, sooner: {verdict(p['matched_area'])}"
+    said = (f"equal env frames: final {verdict(p['final'])}, sooner {verdict(p['area'])}; equal protagonist "
+            f"frames (the paper's): final {verdict(p['matched'])}, sooner {verdict(p['matched_area'])}"
             if min(runs) >= MIN_CLAIM_RUNS else f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side")
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks], **{k: _triple(p[k]) for k in CLAIM_READINGS},
             "matched_protagonist_frames": matched_frames, "runs": runs, "verdict": said}
@@ -529,21 +533,22 @@ def _contrast_row(claim: Any, few: tuple[int, Mapping[str, Mapping[str, list[dic
     (n_few, by_few), (n_many, by_many) = few, many
     m_few, runs_few, _ = _claim_scores(claim, by_few, tasks)
     m_many, runs_many, _ = _claim_scores(claim, by_many, tasks)
-    readings, said = {}, []
+    readings = {}
     for k in CONTRAST_READINGS:
         draws = [improvement_resamples(*m, reps, _claim_seed(seed, claim, k, tasks, "contrast", str(n)))
                  for m, n in ((m_few[k], n_few), (m_many[k], n_many))]
         point = probability_of_improvement(*m_few[k]) - probability_of_improvement(*m_many[k])
         readings[k] = _triple((point, *percentile_interval(draws[0] - draws[1])))
-        said.append(f"{'final' if k == 'final' else 'sooner'}"
-                    f"{' at equal protagonist frames' if k == 'matched_area' else ''}: {verdict(readings[k], 0.0)}")
+    v = {k: verdict(readings[k], 0.0) for k in CONTRAST_READINGS}
+    said = (f"equal env frames: final {v['final']}, sooner {v['area']}; equal protagonist frames (the paper's): "
+            f"sooner {v['matched_area']}")
     enough = min(runs_few + runs_many) >= MIN_CLAIM_RUNS
     # which demonstration sets (``demo_seed``) the two counts' runs learn from
     demo_sets = [sorted({r["demos"].get("seed", 0) for a in (claim.candidate, claim.baseline) for t in tasks
                          for r in by[a][t]}) for by in (by_few, by_many)]
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks], "demos": [n_few, n_many],
             "runs": [runs_few, runs_many], "demo_sets": demo_sets, **readings,
-            "verdict": "; ".join(said) if enough else
+            "verdict": said if enough else
             f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side at both counts"}
 
 
@@ -611,6 +616,8 @@ def _per_task_row(task: str, algo: str, runs: Sequence[dict[str, Any]],
         "acceptable": sum(bool(r["final"]["acceptable"]) for r in runs),
         "budget": budgets[0],  # the smallest; "budget_max" too where the runs' budgets differ (custom boards)
         **({"budget_max": budgets[-1]} if len(budgets) > 1 else {}),
+        # the frames the runs' protagonists had (PAGAR's: about half the budget; the others' all of it)
+        "protagonist_frames": [min(r["protagonist_frames"] for r in runs), max(r["protagonist_frames"] for r in runs)],
     }
 
 
@@ -710,7 +717,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
             "runs": len(runs),
             "left_out": sum(len(by_algo[algo][t]) for t in tasks) - len(runs),  # seeds beyond the rectangle
             "unranked_task_runs": sum(len(by_algo[algo].get(t, [])) for t in partial),
-            "seeds": _seed_list(r["seed"] for r in runs),
+            "seeds": seed_list(r["seed"] for r in runs),
             "acceptable": accepted,
             "acceptance": _triple((accepted / len(runs), lo, hi)),
             **{m: _triple(agg[algo][m]) for m in AGGREGATE_METRICS},
@@ -847,6 +854,10 @@ def short_task(task: str) -> str:
     return task.removeprefix("PAGAR/")
 
 
+#: how the ranking breaks what the rounded tables show as equal
+RANK_TIES = ("equal IQMs as printed can rank apart; ties go to the mean, then to the acceptable share, and "
+             "algorithms equal on all three share a rank, as 1=")
+
 LEADERBOARD_COLUMNS = ("rank", "algorithm", "acceptable runs", "IQM success [95% CI]", "mean success [95% CI]",
                        "optimality gap [95% CI]", "IQM normalised return [95% CI]", "frames per run (all)",
                        "protagonist frames per run", "seeds")
@@ -866,13 +877,14 @@ def leaderboard_rows(board: dict[str, Any]) -> list[list[str]]:
     return rows
 
 
-PER_TASK_COLUMNS = ("task", "algorithm", "runs", "budget (frames)", "mean success [95% CI]", "acceptable runs",
-                    "mean normalised return")
+PER_TASK_COLUMNS = ("task", "algorithm", "runs", "budget (env frames)", "protagonist frames per run",
+                    "mean success [95% CI]", "acceptable runs", "mean normalised return")
 
 
 def per_task_rows(board: dict[str, Any]) -> list[list[str]]:
     return [[short_task(r["task"]), r["algo"], str(r["runs"]),
-             f"{r['budget']:,}" + (f"-{r['budget_max']:,}" if "budget_max" in r else ""), fmt_interval(r["success"]),
+             f"{r['budget']:,}" + (f"-{r['budget_max']:,}" if "budget_max" in r else ""),
+             fmt_frames(r["protagonist_frames"]) if "protagonist_frames" in r else "n/a", fmt_interval(r["success"]),
              f"{r['acceptable']}/{r['runs']}",
              "n/a" if r["normalised_return"] is None else f"{r['normalised_return']:.2f}"]
             for r in board["per_task"]]
@@ -899,8 +911,9 @@ CLAIMS_EXPLAINED = (
     "sides' learning-curve success (30 held-out episodes a checkpoint, 100 at the last; interpolated) at the most "
     "protagonist frames both reached, i.e. the baseline halfway through its run, and its area up to there (the mean "
     "at 0%, 10%, ..., 100% of those frames). One row per task of the claim (each of the paper's "
-    "plots is one instance of it) and, once every task has runs, one over all of them. Supported: the CI lies above 0.5; contradicted: below; inconclusive: it straddles "
-    f"0.5. No verdict before {MIN_CLAIM_RUNS} runs per task on each side. The comparisons are not corrected for "
+    "plots is one instance of it) and, once every task has runs, one over all of them. Supported: the CI lies above "
+    "0.5; contradicted: below; tied: exactly 0.5 in every resample (every run of both sides at one score); "
+    f"inconclusive: the CI holds 0.5 otherwise, an end at 0.5 included. No verdict before {MIN_CLAIM_RUNS} runs per task on each side. The comparisons are not corrected for "
     "their number (a dozen per board and reading): read one verdict alone with care.")
 
 
@@ -939,12 +952,13 @@ def contrast_table(boards: Sequence[dict[str, Any]]) -> tuple[str, list[str], li
                 for what in ("final success", "area under the curve", "area at equal protagonist frames")],
               "our runs say"]
     explained = (f"Most of all with {few} demonstration{'s' if few != 1 else ''}? P(candidate > baseline) with {few} "
-                 f"minus the same with {many}, on the readings above (the area at equal protagonist frames being the "
-                 f"paper's), one row per task and one over all of them, as above. Each bootstrap resample of the "
+                 f"minus the same with {many}, on three of the readings above (final success and the area at equal env "
+                 f"frames, and the area at equal protagonist frames, the paper's), one row per task and one over all of them, as above. Each bootstrap resample of the "
                  f"difference subtracts one resample of each P, as if the two boards' runs were independent (they "
                  f"share seeds{f' and the first {_first(few)}' if _one_demo_set(sets) else ''}: if anything, the CI "
                  f"is wider than a paired one); {_demo_sets_said(few, many, sets)} "
-                 f"Supported: the CI lies above 0 (the gap is wider with {few}); contradicted: below 0. This reads "
+                 f"Supported: the CI lies above 0 (the gap is wider with {few}); contradicted: below 0; tied: exactly 0 in "
+                 f"every resample (P the same with both); inconclusive otherwise. This reads "
                  f"the contrast alone: whether the candidate is ahead is the table above's question.")
     return explained, header, rows
 
@@ -978,15 +992,54 @@ def _demo_sets_said(few: int, many: int, sets: set[tuple[int, int]]) -> str:
             f"{', '.join(map(str, many_sets))} with {many}.")
 
 
+def claim_quote(claim: Mapping[str, Any]) -> str:
+    """The claim as the page quotes it: the paper's statement in our words, and whose."""
+    return f"{claim['statement']} ({claim['source']}, in our words)"
+
+
+def _covers_claim(row: Mapping[str, Any]) -> bool:
+    """A claim or contrast row over every task of its claim, with enough runs for a verdict."""
+    runs = row.get("runs")
+    flat = [n for side in runs for n in (side if isinstance(side, list) else [side])] if runs else []
+    return bool(flat) and min(flat) >= MIN_CLAIM_RUNS and len(row.get("on") or []) == len(row["tasks"]) \
+        and row.get("matched_area") is not None
+
+
+def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
+    """The bottom line of the claim tables of ``boards``: the paper's reading (the area at
+    equal protagonist frames) over all of each claim's tasks, and, where the boards have it,
+    the contrast of demonstration counts on the same reading; empty before any such row."""
+    parts, contrasts = [], []
+    for board in boards:
+        rows = [c for c in board.get("claims", []) if _covers_claim(c)]
+        if rows:
+            parts.append(f"with {_count(board['demos'])}, " + ", ".join(
+                f"{c['candidate']} > {c['baseline']} {verdict(c['matched_area'])} {fmt_interval(c['matched_area'])}"
+                for c in rows))
+        gaps = [c for c in board.get("demo_contrast", []) if _covers_claim(c)]
+        if gaps:
+            few, many = gaps[0]["demos"]
+            contrasts.append(f"the gap wider with {_count(few)} than with {many} (P with {few} minus P with {many}), " +
+                         ", ".join(f"{c['candidate']} > {c['baseline']} {verdict(c['matched_area'], 0.0)} "
+                                   f"{fmt_interval(c['matched_area'])}" for c in gaps))
+    if not parts + contrasts:
+        return ""
+    return ("In short, on the paper's reading (the area under the success curve at equal protagonist frames, over "
+            "all of the claim's tasks; P(candidate > baseline) [95% CI]): " + "; ".join(parts + contrasts) +
+            ". The tables below give every reading and each task on its own.")
+
+
 def claims_markdown(boards: Sequence[dict[str, Any]], heading: str = "##") -> str:
     """The "paper vs ours" section of a suite (empty when the suite has no claims)."""
     rows = claim_rows(boards)
     if not rows:
         return ""
-    said = dict.fromkeys(f"{c['statement']} ({c['source']})" for b in boards for c in b.get("claims", []))
+    said = dict.fromkeys(claim_quote(c) for b in boards for c in b.get("claims", []))
     contrast = contrast_table(boards)
+    short = claims_in_short(boards)
     return "\n".join([f"{heading} What the paper claims, and what our runs say", "",
-                      *["> " + md_escape(q) for q in said], "", md_escape(CLAIMS_EXPLAINED), "",
+                      *["> " + md_escape(q) for q in said], "", *([md_escape(short), ""] if short else []),
+                      md_escape(CLAIMS_EXPLAINED), "",
                       markdown_table(CLAIM_COLUMNS, rows),
                       *(["", md_escape(contrast[0]), "", markdown_table(contrast[1], contrast[2])] if contrast else [])])
 
@@ -1011,7 +1064,8 @@ def board_markdown(board: dict[str, Any], heading: str = "###") -> str:
     """One board as Markdown: the leaderboard, the per-task table, probability of improvement."""
     tasks = ", ".join(short_task(t) for t in board["tasks"])
     parts = [f"{heading} {md_escape(board['title'])}", "",
-             f"Tasks: {md_escape(tasks)}. Ranked by IQM of the final held-out success rate over runs and tasks; "
+             f"Tasks: {md_escape(tasks)}. Ranked by IQM of the final held-out success rate over runs and tasks (unrounded: "
+             f"{RANK_TIES}); "
              f"95% stratified-bootstrap intervals ({resamples_text(board)}). "
              "Acceptable runs: final policy in the task's acceptable set (success rate at least the task's "
              "threshold), with a Wilson interval.", "",

@@ -135,7 +135,9 @@ SUITES: dict[str, Suite] = {
             tasks={"PAGAR/DoorKey-6x6-v0": 300_000, "PAGAR/SimpleCrossingS9N1-v0": 300_000},
             algos=("pagar-gail", "gail"), demos=(10,), seeds=(0, 1, 2), checkpoints=10,
             eval_episodes=20, final_eval_episodes=100,
-            description="two paper tasks at a few minutes a run: GAIL against PAGAR-GAIL, 3 seeds",
+            description="two paper tasks at a few minutes a run: GAIL against PAGAR-GAIL, 3 seeds, at budgets below "
+                        "the paper's (0.3M frames in all, PAGAR's protagonist 0.15M): a quick look, not the paper's "
+                        "setting",
         ),
         Suite(
             name="quality-bar",

@@ -283,6 +283,10 @@ def test_a_suite_counts_the_cells_of_its_grid_only():
         "; partial: seeds per cell (algorithm x demonstrations) so far, of the 3 planned: "
         "DoorKey-6x6-v0 2 to 3, SimpleCrossingS9N1-v0 none yet.")
     assert suite_progress("minigrid-small", grid[:6]).startswith("6 of the 12 runs")
+    # every cell with the same seeds: said once, with the seeds
+    same = [r for r in grid if r["seed"] in (0, 2)]
+    assert suite_progress("minigrid-small", same).endswith(
+        "; partial: every cell (task x algorithm x demonstrations) has 2 of the 3 planned seeds (0, 2).")
     assert suite_progress("custom", grid) == ""
     # records that are no cells of the grid (another task, algorithm, count or seed) do not count
     strays = [make_record("PAGAR/DoorKey-5x5-v0", "gail", 0, frames=150_000),

@@ -265,8 +265,8 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
     assert [(r["candidate"], r["on"]) for r in claim_rows[:3]] == [
         ("pagar-gail", ["DoorKey-6x6-v0"]), ("pagar-gail", ["SimpleCrossingS9N1-v0"]),
         ("pagar-gail", ["DoorKey-6x6-v0", "SimpleCrossingS9N1-v0"])]  # each task, then all of them
-    assert all(r["verdict"] == "final: supported; sooner: supported; at equal protagonist frames: supported, "
-                              "sooner: supported" for r in claim_rows[:3])
+    assert all(r["verdict"] == "equal env frames: final supported, sooner supported; equal protagonist frames (the "
+                              "paper's): final supported, sooner supported" for r in claim_rows[:3])
     # at equal protagonist frames the baseline is read halfway through its run (the synthetic
     # curves reach half their final success there): PAGAR's 300k protagonist frames on DoorKey-6x6
     assert claim_rows[0]["matched_protagonist_frames"] == [300_000] and claim_rows[0]["matched"][0] == 1.0
@@ -276,20 +276,30 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
     c = ahead[("pagar-gail", "gail")]
     assert c["final"][0] == 1.0 and c["final"][1] > 0.5 and c["runs"] == [5, 5]
     assert c["on"] == ["DoorKey-6x6-v0", "SimpleCrossingS9N1-v0"]
-    assert c["verdict"].startswith("final: supported; sooner: supported; at equal protagonist frames: ")
+    assert c["verdict"].startswith("equal env frames: final supported, sooner supported; equal protagonist frames")
     assert ahead[("pagar-vail", "vail")]["verdict"] == "not run yet" and \
         ahead[("pagar-vail", "vail")]["missing"] == ["pagar-vail", "vail"]
     behind = _claim_board(range(5), [0.3, 0.4, 0.2, 0.5, 0.35], [0.9, 0.95, 1.0, 0.85, 0.9])
-    assert behind[("pagar-gail", "gail")]["verdict"].startswith("final: contradicted; sooner: contradicted")
+    assert behind[("pagar-gail", "gail")]["verdict"].startswith("equal env frames: final contradicted, sooner contradicted")
     level = _claim_board(range(5), [0.5, 0.9, 0.2, 0.7, 0.4], [0.6, 0.3, 0.8, 0.5, 0.4])
-    assert level[("pagar-gail", "gail")]["verdict"].startswith("final: inconclusive; sooner: inconclusive")
+    assert level[("pagar-gail", "gail")]["verdict"].startswith("equal env frames: final inconclusive, sooner inconclusive")
     few = _claim_board(range(3), [0.9, 0.95, 1.0, 0, 0], [0.3, 0.4, 0.2, 0, 0])
     assert few[("pagar-gail", "gail")]["verdict"] == "no verdict before 5 runs per task on each side"
     rows = stats.claim_rows([{"demos": 10, "claims": [ahead[("pagar-gail", "gail")]]}])
     assert rows[0][:4] == ["10", "pagar-gail > gail", "DoorKey-6x6-v0, SimpleCrossingS9N1-v0", "5 vs 5"]
-    assert rows[0][-1].startswith("final: supported")
+    assert rows[0][-1].startswith("equal env frames: final supported")
     text = stats.claims_markdown([{"demos": 10, "claims": claim_rows}])
     assert text.startswith("## What the paper claims") and "\n> PAGAR-GAIL and PAGAR-VAIL reach a higher return" in text
+    assert "(Zhou &amp; Li (NeurIPS 2024), in our words)" in text
+    # the bottom line: the paper's reading over all the claim's tasks, of the pairs with a verdict only
+    short = stats.claims_in_short([{"demos": 10, "claims": claim_rows}])
+    assert short.startswith("In short, on the paper's reading (the area under the success curve at equal "
+                            "protagonist frames") and stats.md_escape(short) in text
+    assert f"with 10 demonstrations, pagar-gail > gail supported {stats.fmt_interval(c['matched_area'])}" in short
+    assert "pagar-vail > vail" not in short  # not run: no verdict to give
+    few_rows = few.pop("rows")
+    assert stats.claims_in_short([{"demos": 10, "claims": few_rows}]) == ""  # 3 runs a side: no verdict yet
+    assert "In short" not in stats.claims_markdown([{"demos": 10, "claims": few_rows}])
 
 
 def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_reached():
@@ -306,11 +316,15 @@ def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_re
     (row, _unrun) = [c for c in board["claims"] if (c["candidate"], c["baseline"]) == ("pagar-gail", "gail")]
     assert row["on"] == ["DoorKey-6x6-v0"] and row["matched_protagonist_frames"] == [300_000]
     assert [row[k][0] for k in ("final", "area", "matched", "matched_area")] == [0.5, 0.5, 0.5, 1.0]
-    assert row["verdict"] == ("final: inconclusive; sooner: inconclusive; at equal protagonist frames: inconclusive, "
-                              "sooner: supported")
+    # every run at 1.00 on the first three readings: tied, every resample exactly 0.5
+    assert row["verdict"] == ("equal env frames: final tied, sooner tied; equal protagonist frames (the paper's): "
+                              "final tied, sooner supported")
     # the per-task curves (the paper's Figure 2) put each algorithm on its own protagonist frames
     curves = board["task_curves"]["PAGAR/DoorKey-6x6-v0"]
     assert [curves[a]["protagonist_frames"][-1] for a in ("pagar-gail", "gail")] == [300_000, 600_000]
+    # and the per-task table shows both counts: the budget in env frames and the protagonist's share
+    assert [(r[1], r[3], r[4]) for r in stats.per_task_rows(board)] == [("gail", "600,000", "600,000"),
+                                                                       ("pagar-gail", "600,000", "300,000")]
     assert curves["gail"]["runs"] == 5 and curves["gail"]["iqm"][5:] == [1.0] * 6 and curves["gail"]["iqm"][0] == 0
 
 
@@ -331,15 +345,15 @@ def test_most_of_all_with_one_demonstration_is_the_gap_with_one_minus_the_gap_wi
     (row,) = [c for c in boards[0]["demo_contrast"] if c["baseline"] == "gail"]
     assert row["on"] == ["DoorKey-6x6-v0"] and row["demos"] == [1, 10] and row["runs"] == [[5, 5], [5, 5]]
     assert row["final"][0] == 0.5 and row["final"][1] > 0  # 1.0 - 0.5, its CI above 0
-    assert row["verdict"].startswith("final: supported; sooner: supported")
+    assert row["verdict"].startswith("equal env frames: final supported, sooner supported")
     # the same gap at both counts: no contrast
     same = stats.analyse(_contrast_records({1: (ahead, level), 10: (ahead, level)}), reps=REPS)
     (row,) = [c for c in same[0]["demo_contrast"] if c["baseline"] == "gail"]
-    assert row["final"] == [0.0, 0.0, 0.0] and row["verdict"].startswith("final: inconclusive")
+    assert row["final"] == [0.0, 0.0, 0.0] and row["verdict"].startswith("equal env frames: final tied")
     # wider with 10: contradicted
     wider = stats.analyse(_contrast_records({1: (level, level), 10: (ahead, level)}), reps=REPS)
     assert [c for c in wider[0]["demo_contrast"] if c["baseline"] == "gail"][0]["verdict"].startswith(
-        "final: contradicted")
+        "equal env frames: final contradicted")
     # on the page: its own table after the claims, the counts in its header
     header, rows = stats.contrast_table(boards)[1:]
     assert header[2] == "runs per task (1 demo; 10)" and header[3].startswith("P with 1 minus P with 10")
@@ -385,7 +399,7 @@ def test_a_claim_is_checked_on_its_own_tasks_only():
                        tasks=(("PAGAR/DoorKey-6x6-v0", 600_000),))
     rows = [r for r in one["rows"] if r["candidate"] == "pagar-gail" and r["baseline"] == "gail"]
     assert [r["on"] for r in rows] == [["DoorKey-6x6-v0"], []]
-    assert rows[0]["final"][0] == 1.0 and rows[0]["verdict"].startswith("final: supported")
+    assert rows[0]["final"][0] == 1.0 and rows[0]["verdict"].startswith("equal env frames: final supported")
     assert rows[1]["verdict"] == "not run yet" and rows[1]["final"] is None
     assert rows[1]["missing"] == ["pagar-gail on SimpleCrossingS9N1-v0", "gail on SimpleCrossingS9N1-v0"]
     shown = stats.claim_rows([{"demos": 10, "claims": rows}])
@@ -472,13 +486,20 @@ def test_a_custom_boards_task_curve_reads_runs_of_two_budgets_up_to_the_shorter(
     # at 1000 frames the 2000-frame run is halfway up its curve (0.5), the others at 1.0
     assert curve["iqm"][-1] == pytest.approx(stats.iqm(np.array([1.0, 1.0, 0.5])))
     (row,) = stats.per_task_rows(board)
-    assert row[3] == "1,000-2,000"
+    assert row[3] == "1,000-2,000" and row[4] == "1,000-2,000"  # its protagonist frames too: all of them
     # one budget: the curve is read to each run's own end, as before, and says nothing more
     (same,) = stats.analyse(records[:2], reps=REPS)
     assert "up_to_frames" not in same["task_curves"]["PAGAR/DoorKey-5x5-v0"]["gail"]
     assert stats.per_task_rows(same)[0][3] == "1,000"
     with pytest.raises(PagarBenchError, match="a curve of 1,000 frames read up to 2,000"):
         stats.curve_at_fractions(records[0], budget=2000)
+
+
+def test_a_verdict_says_tied_only_when_every_resample_is_the_null():
+    assert stats.verdict([0.5, 0.5, 0.5]) == "tied" and stats.verdict([0.0, 0.0, 0.0], 0.0) == "tied"
+    assert stats.verdict([0.7, 0.5, 0.9]) == "inconclusive"  # an end at 0.5: not above it
+    assert stats.verdict([0.5, 0.3, 0.7]) == "inconclusive" and stats.verdict([0.3, 0.1, 0.5]) == "inconclusive"
+    assert stats.verdict([0.8, 0.6, 0.9]) == "supported" and stats.verdict([-0.2, -0.3, -0.1], 0.0) == "contradicted"
 
 
 def test_a_board_whose_runs_all_learn_from_another_tasks_demonstrations_says_whose():
