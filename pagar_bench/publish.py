@@ -505,8 +505,21 @@ def suite_markdown(suite: str, boards: Sequence[dict[str, Any]], progress: str =
     return "\n".join(parts) + "\n"
 
 
-def index_markdown(boards: Sequence[dict[str, Any]], n_runs: int, progress: Mapping[str, str] | None = None) -> str:
-    """The leaderboards' index; ``progress``: suite -> its :func:`suite_progress` line."""
+def provenance_text(records: Iterable[dict[str, Any]]) -> str:
+    """What the records say of the code they were made with: the records made from a
+    checkout with uncommitted edits (``git_dirty``), named; ``""`` when there are none."""
+    dirty = sorted(record_cell_name(r) for r in records if r.get("git_dirty"))
+    if not dirty:
+        return ""
+    return (f"Each record names the commit of the code that made it (git_commit); {len(dirty)} of them were made "
+            f"from a checkout with uncommitted edits (git_dirty: true), so their code is that commit and edits no "
+            f"commit holds: {', '.join(dirty)}.")
+
+
+def index_markdown(boards: Sequence[dict[str, Any]], n_runs: int, progress: Mapping[str, str] | None = None,
+                   provenance: str = "") -> str:
+    """The leaderboards' index; ``progress``: suite -> its :func:`suite_progress` line;
+    ``provenance``: :func:`provenance_text`."""
     parts = ["# Leaderboards", "",
              f"{n_runs} run records in [`runs/`](runs/), one JSON file per (task, algorithm, demonstrations, seed), "
              "filed by suite. "
@@ -514,7 +527,7 @@ def index_markdown(boards: Sequence[dict[str, Any]], n_runs: int, progress: Mapp
              "and is reproducible byte for byte (seeded bootstraps). The web page is [`index.html`](index.html). "
              "Add a sweep's results with `pagar-bench publish RESULTS_DIR --out leaderboards`, external results "
              "with `pagar-bench submit RESULTS.json` (validated against [`schema/run.schema.json`]"
-             "(schema/run.schema.json)).", ""]
+             "(schema/run.schema.json)).", "", *([stats.md_escape(provenance), ""] if provenance else [])]
     if not boards:
         parts += ["No results published yet."]
     for suite in _suites(boards):
@@ -659,7 +672,8 @@ def _board_html(board: dict[str, Any]) -> str:
     return "\n".join(parts)
 
 
-def index_html(boards: Sequence[dict[str, Any]], n_runs: int, progress: Mapping[str, str] | None = None) -> str:
+def index_html(boards: Sequence[dict[str, Any]], n_runs: int, progress: Mapping[str, str] | None = None,
+               provenance: str = "") -> str:
     csp = (f"default-src 'none'; img-src 'self'; style-src {_csp_hash(_STYLE)}; script-src {_csp_hash(_SCRIPT)}; "
            "base-uri 'none'; form-action 'none'")
     nav = "".join(f'<li><a href="#{_e(board_slug(b))}">{_e(b["title"])}</a></li>' for b in boards)
@@ -680,6 +694,7 @@ def index_html(boards: Sequence[dict[str, Any]], n_runs: int, progress: Mapping[
 <p>{n_runs} run records in <a href="runs/">runs/</a> (filed by suite); this page, the Markdown tables and the plots are regenerated
 from them by <code>{_e(PUBLISH_COMMAND)}</code>. Submissions are validated against
 <a href="schema/run.schema.json">schema/run.schema.json</a>. Click a column heading to sort.</p>
+{f"<p>{_e(provenance)}</p>" if provenance else ""}
 <nav><ul>{nav}</ul></nav>
 <ul class="progress">{progress_items}</ul>
 </header>
@@ -731,8 +746,9 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboards",
     progress = {suite: line for suite in _suites(boards) if (line := suite_progress(suite, records))}
     for suite in _suites(boards):
         emit(f"{suite}.md", suite_markdown(suite, [b for b in boards if b["suite"] == suite], progress.get(suite, "")))
-    emit("README.md", index_markdown(boards, len(records), progress))
-    emit("index.html", index_html(boards, len(records), progress))
+    provenance = provenance_text(records)
+    emit("README.md", index_markdown(boards, len(records), progress, provenance))
+    emit("index.html", index_html(boards, len(records), progress, provenance))
     schema_rel = "schema/run.schema.json"
     (out / "schema").mkdir(parents=True, exist_ok=True)
     with atomic_file(out / schema_rel) as tmp:

@@ -301,3 +301,15 @@ def test_bad_reps_are_refused_before_anything_is_copied(tmp_path):
     with pytest.raises(PagarBenchError, match="reps must be a positive integer"):
         publish(_results(tmp_path / "a", _grid(seeds=[0])), tmp_path / "lb", reps=0)
     assert not (tmp_path / "lb").exists()
+
+
+def test_the_index_names_the_records_made_from_uncommitted_code():
+    from pagar_bench.publish import index_markdown, provenance_text
+
+    clean = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=300_000)
+    dirty = {**make_record("PAGAR/DoorKey-6x6-v0", "gail", 1, frames=300_000), "git_dirty": True}
+    assert provenance_text([clean, {**clean, "git_dirty": False}]) == ""
+    text = provenance_text([clean, dirty])
+    assert "1 of them were made from a checkout with uncommitted edits" in text
+    assert text.endswith(": DoorKey-6x6-v0__gail__10demos__seed1.")
+    assert text in index_markdown([], 2, provenance=text) and "uncommitted" not in index_markdown([], 2)
