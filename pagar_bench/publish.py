@@ -235,7 +235,7 @@ def _fit(fig: Any, text: str) -> str:
     import textwrap
 
     per_line = max(int(fig.get_figwidth() * 12.5), 20)  # characters of 10 pt text an inch, about
-    return "\n".join(textwrap.wrap(text, per_line))
+    return "\n".join(textwrap.wrap(text, per_line, break_on_hyphens=False))
 
 
 def _save(fig: Any, path: Path) -> None:
@@ -508,10 +508,10 @@ def suite_markdown(suite: str, boards: Sequence[dict[str, Any]], progress: str =
 def provenance_text(records: Iterable[dict[str, Any]]) -> str:
     """What the records say of the code they were made with: the records made from a
     checkout with uncommitted edits (``git_dirty``), named; ``""`` when there are none."""
-    dirty = sorted(record_cell_name(r) for r in records if r.get("git_dirty"))
+    dirty = sorted(published_path(Path("runs"), r).with_suffix("").as_posix() for r in records if r.get("git_dirty"))
     if not dirty:
         return ""
-    return (f"Each record names the commit of the code that made it (git_commit); {len(dirty)} of them were made "
+    return (f"A record names the commit of the code that made it (git_commit, where given); {len(dirty)} were made "
             f"from a checkout with uncommitted edits (git_dirty: true), so their code is that commit and edits no "
             f"commit holds: {', '.join(dirty)}.")
 

@@ -424,8 +424,9 @@ MIN_CLAIM_RUNS = 5  # runs per task of each side before a claim gets a verdict
 def verdict(p: Sequence[float], null: float = 0.5) -> str:
     """What a P(candidate > baseline) with its 95% CI says of "the candidate is better"
     (``null``: the value of no difference; 0 for a difference of two such P): supported when
-    the CI lies above ``null``, contradicted below, tied when every resample is ``null``
-    exactly (both sides' runs all at one score), inconclusive otherwise (the CI holds ``null``)."""
+    the CI lies above ``null``, contradicted below, tied when the point and both ends are
+    ``null`` exactly (as when every run of both sides has one score), inconclusive otherwise
+    (the CI holds ``null``)."""
     if p[1] > null:
         return "supported"
     if p[2] < null:
@@ -482,11 +483,14 @@ def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any
     """One claim checked over ``tasks`` (every one of which both algorithms have run)."""
     matrices, runs, matched_frames = _claim_scores(claim, by_algo, tasks)
     p = {k: improvement_interval(*matrices[k], reps, _claim_seed(seed, claim, k, tasks)) for k in CLAIM_READINGS}
-    said = (f"equal env frames: final {verdict(p['final'])}, sooner {verdict(p['area'])}; equal protagonist "
-            f"frames (the paper's): final {verdict(p['matched'])}, sooner {verdict(p['matched_area'])}"
-            if min(runs) >= MIN_CLAIM_RUNS else f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side")
+    v = {k: verdict(p[k]) for k in CLAIM_READINGS}
+    enough = min(runs) >= MIN_CLAIM_RUNS
+    said = (f"equal env frames: final {v['final']}, sooner {v['area']}; equal protagonist "
+            f"frames (the paper's): final {v['matched']}, sooner {v['matched_area']}"
+            if enough else f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side")
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks], **{k: _triple(p[k]) for k in CLAIM_READINGS},
-            "matched_protagonist_frames": matched_frames, "runs": runs, "verdict": said}
+            "matched_protagonist_frames": matched_frames, "runs": runs, "verdict": said,
+            **({"verdicts": v} if enough else {})}
 
 
 # the readings the "most of all with 1 demonstration" contrast is made on
@@ -539,7 +543,7 @@ def _contrast_row(claim: Any, few: tuple[int, Mapping[str, Mapping[str, list[dic
                  for m, n in ((m_few[k], n_few), (m_many[k], n_many))]
         point = probability_of_improvement(*m_few[k]) - probability_of_improvement(*m_many[k])
         readings[k] = _triple((point, *percentile_interval(draws[0] - draws[1])))
-    v = {k: verdict(readings[k], 0.0) for k in CONTRAST_READINGS}
+    v = {k: verdict(readings[k], 0.0) for k in CONTRAST_READINGS}  # of the readings as stored (rounded)
     said = (f"equal env frames: final {v['final']}, sooner {v['area']}; equal protagonist frames (the paper's): "
             f"sooner {v['matched_area']}")
     enough = min(runs_few + runs_many) >= MIN_CLAIM_RUNS
@@ -563,7 +567,8 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
     an equal budget of env frames and at equal protagonist frames (the paper's x-axis: the
     curves read at, and averaged up to, the most protagonist frames both sides reached). A
     reading is supported when the CI's lower end is above 0.5, contradicted when its upper
-    end is below, inconclusive otherwise; a row gets no verdict
+    end is below, tied when the point and both ends are exactly 0.5, inconclusive otherwise
+    (:func:`verdict`); a row gets no verdict
     before both algorithms have ``MIN_CLAIM_RUNS`` runs (the least seed count a cell of the
     grid may have) on each of its tasks. The claim's tasks that not both sides have run
     yet get one "not run yet" row naming what is missing."""
@@ -912,7 +917,8 @@ CLAIMS_EXPLAINED = (
     "protagonist frames both reached, i.e. the baseline halfway through its run, and its area up to there (the mean "
     "at 0%, 10%, ..., 100% of those frames). One row per task of the claim (each of the paper's "
     "plots is one instance of it) and, once every task has runs, one over all of them. Supported: the CI lies above "
-    "0.5; contradicted: below; tied: exactly 0.5 in every resample (every run of both sides at one score); "
+    "0.5; contradicted: below; tied: exactly 0.5 at the point and both ends (as when every run of both sides has "
+    "one score); "
     f"inconclusive: the CI holds 0.5 otherwise, an end at 0.5 included. No verdict before {MIN_CLAIM_RUNS} runs per task on each side. The comparisons are not corrected for "
     "their number (a dozen per board and reading): read one verdict alone with care.")
 
@@ -957,8 +963,8 @@ def contrast_table(boards: Sequence[dict[str, Any]]) -> tuple[str, list[str], li
                  f"difference subtracts one resample of each P, as if the two boards' runs were independent (they "
                  f"share seeds{f' and the first {_first(few)}' if _one_demo_set(sets) else ''}: if anything, the CI "
                  f"is wider than a paired one); {_demo_sets_said(few, many, sets)} "
-                 f"Supported: the CI lies above 0 (the gap is wider with {few}); contradicted: below 0; tied: exactly 0 in "
-                 f"every resample (P the same with both); inconclusive otherwise. This reads "
+                 f"Supported: the CI lies above 0 (the gap is wider with {few}); contradicted: below 0; tied: exactly 0 at "
+                 f"the point and both ends (P the same with both); inconclusive otherwise. This reads "
                  f"the contrast alone: whether the candidate is ahead is the table above's question.")
     return explained, header, rows
 
@@ -1012,10 +1018,12 @@ def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
     parts, contrasts = [], []
     for board in boards:
         rows = [c for c in board.get("claims", []) if _covers_claim(c)]
-        if rows:
-            parts.append(f"with {_count(board['demos'])}, " + ", ".join(
-                f"{c['candidate']} > {c['baseline']} {verdict(c['matched_area'])} {fmt_interval(c['matched_area'])}"
-                for c in rows))
+        if rows:  # the row's own words (its verdict saw the unrounded P); older rows: from the stored P
+            label = board.get("title", "").removeprefix(f"{board.get('suite')}, ") or _count(board["demos"])
+            parts.append(f"with {label}, " + ", ".join(
+                f"{c['candidate']} > {c['baseline']} "
+                f"{c.get('verdicts', {}).get('matched_area') or verdict(c['matched_area'])} "
+                f"{fmt_interval(c['matched_area'])}" for c in rows))
         gaps = [c for c in board.get("demo_contrast", []) if _covers_claim(c)]
         if gaps:
             few, many = gaps[0]["demos"]

@@ -310,6 +310,6 @@ def test_the_index_names_the_records_made_from_uncommitted_code():
     dirty = {**make_record("PAGAR/DoorKey-6x6-v0", "gail", 1, frames=300_000), "git_dirty": True}
     assert provenance_text([clean, {**clean, "git_dirty": False}]) == ""
     text = provenance_text([clean, dirty])
-    assert "1 of them were made from a checkout with uncommitted edits" in text
-    assert text.endswith(": DoorKey-6x6-v0__gail__10demos__seed1.")
+    assert "1 were made from a checkout with uncommitted edits" in text
+    assert text.endswith(": runs/minigrid-small/DoorKey-6x6-v0__gail__10demos__seed1.")  # as filed in runs/<suite>/
     assert text in index_markdown([], 2, provenance=text) and "uncommitted" not in index_markdown([], 2)

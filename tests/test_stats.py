@@ -517,3 +517,17 @@ def test_a_board_whose_runs_all_learn_from_another_tasks_demonstrations_says_who
     (mixed,) = stats.analyse([transfer(0), make_record("PAGAR/SimpleCrossingS9N2-v0", "gail", 1, frames=1000)],
                              reps=REPS)
     assert mixed["title"] == "custom, 10 demonstrations"
+
+
+def test_the_in_short_line_uses_each_rows_own_verdict_and_the_boards_title():
+    """The summary repeats the table's words (decided on the unrounded P), not a second
+    verdict of the stored, rounded values; the board is named as its title names it."""
+    row = {"candidate": "pagar-gail", "baseline": "gail", "tasks": ["PAGAR/DoorKey-6x6-v0"], "on": ["DoorKey-6x6-v0"],
+           "runs": [5, 5], "matched_area": [0.7, 0.5, 0.9], "verdicts": {"matched_area": "supported"}}
+    board = {"suite": "minigrid-transfer", "demos": 10, "title": "minigrid-transfer, 10 demonstrations of S9N1",
+             "claims": [row]}
+    short = stats.claims_in_short([board])
+    assert "with 10 demonstrations of S9N1, pagar-gail > gail supported 0.70 [0.50, 0.90]" in short
+    older = {**row}
+    older.pop("verdicts")  # a leaderboard.json from before the words were stored: judged from the stored P
+    assert "gail inconclusive 0.70" in stats.claims_in_short([{**board, "claims": [older]}])
