@@ -202,7 +202,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         checkpoints=args.checkpoints, eval_episodes=args.eval_episodes, final_eval_episodes=args.final_eval_episodes,
         demo_quality=args.demo_quality, demo_task=args.demo_task,
         overrides=_typed_overrides(args.set or [], algos or (suite(args.suite).algos if args.suite else [])),
-        backend=args.backend, workers=args.workers, ray_address=args.ray_address, artifacts=not args.no_artifacts)
+        backend=args.backend, workers=args.workers, ray_address=args.ray_address, artifacts=not args.no_artifacts,
+        publish_to=args.publish_to)
     if args.dry_run:
         from pagar_bench.sweep import grid, plan
 
@@ -386,6 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="runs at once (default: the core count; Ray: the cluster's CPUs)")
     p.add_argument("--ray-address", help="Ray cluster address for ray.init (default: start a local Ray)")
     p.add_argument("--no-artifacts", action="store_true", help="keep only the run records, not learner/ and reward/")
+    p.add_argument("--publish-to", metavar="LEADERBOARDS",
+                   help="publish the finished runs into this leaderboards folder after each one lands")
     p.add_argument("--dry-run", action="store_true", help="list the cells still to run, run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)

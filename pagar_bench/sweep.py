@@ -115,6 +115,7 @@ class SweepConfig:
     ray_address: str | None = None
     artifacts: bool = True
     retries: int = 1
+    publish_to: str | None = None  # a leaderboards folder to publish into after each finished run
 
 
 @dataclass
@@ -658,6 +659,18 @@ def _duration(seconds: float) -> str:
     return f"{h}h{m:02d}m" if h else (f"{m}m{s:02d}s" if m else f"{s}s")
 
 
+def _publish_now(root: Path, out: str, say: Callable[[str], None]) -> None:
+    """Publish the sweep's finished runs into ``out`` now, so that a record is on the
+    leaderboard (to be committed) as soon as it lands; a failure to publish is said, and the
+    sweep goes on (its records are safe in ``root/runs`` either way)."""
+    from pagar_bench.publish import publish
+
+    try:
+        publish(root, out)
+    except (PagarBenchError, OSError, ValueError) as e:
+        say(f"publish into {out} failed ({e}); the runs are in {root / 'runs'}")
+
+
 def eta_seconds(durations: Sequence[float], running_elapsed: Sequence[float], left: int, workers: int) -> float | None:
     """Time to the end: the mean run time so far spread over the workers (None before any run ended)."""
     if not durations:
@@ -746,6 +759,8 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
                         final = payload["record"]["final"]
                         say(f"done   {name}: success {final['success_rate']:.2f}"
                             f"{' (acceptable)' if final['acceptable'] else ''}, {_duration(durations[-1])}")
+                        if config.publish_to:
+                            _publish_now(root, config.publish_to, say)
                     elif status == "died" and backend.retries_dead_workers and attempts[name] <= config.retries:
                         say(f"retry  {name}: {details}")
                         pending.appendleft(cell)

@@ -2,9 +2,9 @@
 # The paper's MiniGrid leaderboard (issue 8): suites minigrid (DoorKey-6x6 and
 # SimpleCrossingS9N1, 1 and 10 demos) and minigrid-transfer (S9N1's demos, learned on S9N2,
 # S9N3, FourRooms), all six algorithms, as resumable sweeps in an order that gives a useful
-# board early: 5 seeds of each stage first (one task at a time), then seeds 5-9. After every
-# stage the results are published into leaderboards/ and the README's tables refreshed;
-# commit what landed.
+# board early: 5 seeds of each stage first (one task at a time), then seeds 5-9. Each finished
+# run is published into leaderboards/ as it lands (sweep --publish-to); after every stage the
+# README's tables are refreshed too; commit what landed.
 #
 # Days on 2 cores. Kill it at any moment (Ctrl-C, kill -9) and run it again: finished runs are
 # never redone, the runs in flight resume from their last checkpoint. Extra arguments go to
@@ -17,6 +17,8 @@ cd "$ROOT"
 RESULTS="${PAGAR_BENCH_RESULTS:-runs}"
 OUT="${PAGAR_BENCH_LEADERBOARDS:-leaderboards}"
 case " $* " in *" --dry-run "*) dry=1 ;; *) dry=0 ;; esac
+# each finished run is published into $OUT as it lands (commit it from there), not only when a task's runs are all in
+if [ "$dry" = 1 ]; then each=(); else each=(--publish-to "$OUT"); fi
 publish() {
     if [ "$dry" = 1 ]; then return 0; fi
     for suite in minigrid minigrid-transfer; do
@@ -51,13 +53,13 @@ for suite in minigrid minigrid-transfer; do
 done
 for seeds in 0-4 5-9; do
     for task in PAGAR/DoorKey-6x6-v0 PAGAR/SimpleCrossingS9N1-v0; do
-        pagar-bench sweep --suite minigrid --tasks "$task" --seeds "$seeds" --results "$RESULTS/minigrid" "$@"
+        pagar-bench sweep --suite minigrid --tasks "$task" --seeds "$seeds" --results "$RESULTS/minigrid" "${each[@]}" "$@"
         publish
     done
     # task by task, the claim's tasks first, so each task's verdict lands as soon as it can
     for task in PAGAR/SimpleCrossingS9N2-v0 PAGAR/SimpleCrossingS9N3-v0 PAGAR/FourRooms-v0; do
         pagar-bench sweep --suite minigrid-transfer --tasks "$task" --seeds "$seeds" \
-            --results "$RESULTS/minigrid-transfer" "$@"
+            --results "$RESULTS/minigrid-transfer" "${each[@]}" "$@"
         publish
     done
 done

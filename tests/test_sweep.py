@@ -406,3 +406,21 @@ def test_sanity_imports_a_presets_finished_runs_from_another_sweep_only_with_its
     (source / "runs" / f"{cells[0].name}.json").write_text("{")  # damaged: named, not copied
     assert sanity.import_runs(source, cells, dest) == 0
     assert f"not imported (damaged): {cells[0].name}" in capsys.readouterr().err
+
+
+def test_a_sweep_can_publish_each_run_as_it_lands(tmp_path):
+    out = tmp_path / "leaderboards"
+    messages = []
+    report = sweep(_config(tmp_path / "results", publish_to=str(out)), progress=False, log=messages.append,
+                   job=fake_job)
+    assert len(report.completed) == 4
+    published = sorted(p.name for p in (out / "runs").rglob("*.json"))
+    assert published == sorted(f"{c.name}.json" for c in grid(_config(tmp_path)))
+    assert (out / "README.md").read_text().startswith("# Leaderboards\n\n4 run records")
+    assert not any("publish into" in m for m in messages)
+    # a leaderboards folder that cannot be written: said, and the sweep goes on
+    blocked = tmp_path / "blocked"
+    blocked.write_text("a file, not a folder")
+    report = sweep(_config(tmp_path / "again", publish_to=str(blocked)), progress=False, log=messages.append,
+                   job=fake_job)
+    assert len(report.completed) == 4 and sum("publish into" in m and "failed" in m for m in messages) == 4
