@@ -553,7 +553,8 @@ def _contrast_row(claim: Any, few: tuple[int, Mapping[str, Mapping[str, list[dic
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks], "demos": [n_few, n_many],
             "runs": [runs_few, runs_many], "demo_sets": demo_sets, **readings,
             "verdict": said if enough else
-            f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side at both counts"}
+            f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side at both counts",
+            **({"verdicts": v} if enough else {})}
 
 
 def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], *, reps: int,
@@ -608,6 +609,11 @@ def _ranked_tasks(tasks: list[str], by_algo: dict[str, dict[str, list]]) -> list
     return max(candidates, key=lambda c: (held(c), len(c)))
 
 
+def _span(runs: Sequence[dict[str, Any]], key: str) -> list[int]:
+    """[fewest, most] of the runs' ``key`` (``frames`` or ``protagonist_frames``)."""
+    return [min(r[key] for r in runs), max(r[key] for r in runs)]
+
+
 def _per_task_row(task: str, algo: str, runs: Sequence[dict[str, Any]],
                   success: tuple[float, float, float]) -> dict[str, Any]:
     from pagar_bench.tasks.references import normalised_return
@@ -622,7 +628,7 @@ def _per_task_row(task: str, algo: str, runs: Sequence[dict[str, Any]],
         "budget": budgets[0],  # the smallest; "budget_max" too where the runs' budgets differ (custom boards)
         **({"budget_max": budgets[-1]} if len(budgets) > 1 else {}),
         # the frames the runs' protagonists had (PAGAR's: about half the budget; the others' all of it)
-        "protagonist_frames": [min(r["protagonist_frames"] for r in runs), max(r["protagonist_frames"] for r in runs)],
+        "protagonist_frames": _span(runs, "protagonist_frames"),
     }
 
 
@@ -727,9 +733,8 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
             "acceptance": _triple((accepted / len(runs), lo, hi)),
             **{m: _triple(agg[algo][m]) for m in AGGREGATE_METRICS},
             "normalised_iqm": _triple(agg_norm[algo]["iqm"]) if have_norm else None,
-            "frames": [min(r["frames"] for r in runs), max(r["frames"] for r in runs)],
-            "protagonist_frames": [min(r["protagonist_frames"] for r in runs),
-                                   max(r["protagonist_frames"] for r in runs)],
+            "frames": _span(runs, "frames"),
+            "protagonist_frames": _span(runs, "protagonist_frames"),
             "wall_time_s": round(float(np.median([r.get("wall_time_s", 0.0) for r in runs])), 1),
         })
     def standing(e: dict[str, Any]) -> tuple[float, float, float]:
@@ -1015,21 +1020,21 @@ def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
     """The bottom line of the claim tables of ``boards``: the paper's reading (the area at
     equal protagonist frames) over all of each claim's tasks, and, where the boards have it,
     the contrast of demonstration counts on the same reading; empty before any such row."""
+    def said(c: Mapping[str, Any], null: float) -> str:  # the row's own words; older rows: from the stored P
+        words = c.get("verdicts", {}).get("matched_area") or verdict(c["matched_area"], null)
+        return f"{c['candidate']} > {c['baseline']} {words} {fmt_interval(c['matched_area'])}"
+
     parts, contrasts = [], []
     for board in boards:
         rows = [c for c in board.get("claims", []) if _covers_claim(c)]
-        if rows:  # the row's own words (its verdict saw the unrounded P); older rows: from the stored P
+        if rows:
             label = board.get("title", "").removeprefix(f"{board.get('suite')}, ") or _count(board["demos"])
-            parts.append(f"with {label}, " + ", ".join(
-                f"{c['candidate']} > {c['baseline']} "
-                f"{c.get('verdicts', {}).get('matched_area') or verdict(c['matched_area'])} "
-                f"{fmt_interval(c['matched_area'])}" for c in rows))
+            parts.append(f"with {label}, " + ", ".join(said(c, 0.5) for c in rows))
         gaps = [c for c in board.get("demo_contrast", []) if _covers_claim(c)]
         if gaps:
             few, many = gaps[0]["demos"]
-            contrasts.append(f"the gap wider with {_count(few)} than with {many} (P with {few} minus P with {many}), " +
-                         ", ".join(f"{c['candidate']} > {c['baseline']} {verdict(c['matched_area'], 0.0)} "
-                                   f"{fmt_interval(c['matched_area'])}" for c in gaps))
+            contrasts.append(f"the gap wider with {_count(few)} than with {many} (P with {few} minus P with {many}), "
+                             + ", ".join(said(c, 0.0) for c in gaps))
     if not parts + contrasts:
         return ""
     return ("In short, on the paper's reading (the area under the success curve at equal protagonist frames, over "

@@ -4,7 +4,7 @@
 # S9N3, FourRooms), all six algorithms, as resumable sweeps in an order that gives a useful
 # board early: 5 seeds of each stage first (one task at a time), then seeds 5-9. Each finished
 # run is published into leaderboards/ as it lands (sweep --publish-to); after every stage the
-# README's tables are refreshed too; commit what landed.
+# README's tables are refreshed; commit what landed.
 #
 # Days on 2 cores. Kill it at any moment (Ctrl-C, kill -9) and run it again: finished runs are
 # never redone, the runs in flight resume from their last checkpoint. Extra arguments go to
@@ -17,14 +17,10 @@ cd "$ROOT"
 RESULTS="${PAGAR_BENCH_RESULTS:-runs}"
 OUT="${PAGAR_BENCH_LEADERBOARDS:-leaderboards}"
 case " $* " in *" --dry-run "*) dry=1 ;; *) dry=0 ;; esac
-# each finished run is published into $OUT as it lands (commit it from there), not only when a task's runs are all in
+# each finished run is published into $OUT as it lands (commit it from there); after a stage, the README's tables
 if [ "$dry" = 1 ]; then each=(); else each=(--publish-to "$OUT"); fi
-publish() {
-    if [ "$dry" = 1 ]; then return 0; fi
-    for suite in minigrid minigrid-transfer; do
-        if [ -d "$RESULTS/$suite/runs" ]; then pagar-bench publish "$RESULTS/$suite" --out "$OUT"; fi
-    done
-    if [ "$OUT" = leaderboards ]; then python scripts/update_readme.py; fi
+refresh_readme() {
+    if [ "$dry" = 0 ] && [ "$OUT" = leaderboards ]; then python scripts/update_readme.py; fi
 }
 # A new machine has no results folder, but the published records are committed: they are the
 # sweep's own records (publish copies them), so they seed it and are not run again. A record
@@ -54,13 +50,13 @@ done
 for seeds in 0-4 5-9; do
     for task in PAGAR/DoorKey-6x6-v0 PAGAR/SimpleCrossingS9N1-v0; do
         pagar-bench sweep --suite minigrid --tasks "$task" --seeds "$seeds" --results "$RESULTS/minigrid" "${each[@]}" "$@"
-        publish
+        refresh_readme
     done
     # task by task, the claim's tasks first, so each task's verdict lands as soon as it can
     for task in PAGAR/SimpleCrossingS9N2-v0 PAGAR/SimpleCrossingS9N3-v0 PAGAR/FourRooms-v0; do
         pagar-bench sweep --suite minigrid-transfer --tasks "$task" --seeds "$seeds" \
             --results "$RESULTS/minigrid-transfer" "${each[@]}" "$@"
-        publish
+        refresh_readme
     done
 done
 git -C "$(dirname "$OUT")" status --short "$OUT" README.md
