@@ -683,6 +683,7 @@ def _board_html(board: dict[str, Any]) -> str:
     if claim_rows:
         parts += ["<h3>What the paper claims, and what our runs say</h3>",
                   *[f"<blockquote>{_e(stats.claim_quote(c))}</blockquote>" for c in board["claims"][:1]],
+                  *[f"<p>{_e(caveat)}</p>" for caveat in stats.claim_caveats(board["claims"])],
                   *([f"<p><strong>{_e(short)}</strong></p>"] if (short := stats.claims_in_short([board])) else []),
                   f"<p>{_e(stats.CLAIMS_EXPLAINED)}</p>",
                   _html_table(stats.CLAIM_COLUMNS, claim_rows, sortable=False, table_id=f"claims-{slug}")]

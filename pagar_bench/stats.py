@@ -437,8 +437,11 @@ def verdict(p: Sequence[float], null: float = 0.5) -> str:
 
 
 def _claim_head(claim: Any) -> dict[str, Any]:
-    return {"candidate": claim.candidate, "baseline": claim.baseline, "statement": claim.statement,
+    head = {"candidate": claim.candidate, "baseline": claim.baseline, "statement": claim.statement,
             "source": claim.source, "tasks": list(claim.tasks)}
+    if getattr(claim, "caveat", ""):
+        head["caveat"] = claim.caveat
+    return head
 
 
 # the readings of "higher return sooner", each a score per run: final held-out success, the
@@ -1012,6 +1015,11 @@ def claim_quote(claim: Mapping[str, Any]) -> str:
     return f"{claim['statement']} ({claim['source']}, in our words)"
 
 
+def claim_caveats(claims: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The claims' caveats, each once, in order (rows of an older leaderboard.json have none)."""
+    return [c for c in dict.fromkeys(c.get("caveat", "") for c in claims) if c]
+
+
 def _covers_claim(row: Mapping[str, Any]) -> bool:
     """A claim or contrast row over every task of its claim, with enough runs for a verdict."""
     runs = row.get("runs")
@@ -1051,11 +1059,14 @@ def claims_markdown(boards: Sequence[dict[str, Any]], heading: str = "##") -> st
     rows = claim_rows(boards)
     if not rows:
         return ""
-    said = dict.fromkeys(claim_quote(c) for b in boards for c in b.get("claims", []))
+    claims = [c for b in boards for c in b.get("claims", [])]
+    said = dict.fromkeys(claim_quote(c) for c in claims)
     contrast = contrast_table(boards)
     short = claims_in_short(boards)
     return "\n".join([f"{heading} What the paper claims, and what our runs say", "",
-                      *["> " + md_escape(q) for q in said], "", *([md_escape(short), ""] if short else []),
+                      *["> " + md_escape(q) for q in said], "",
+                      *[line for caveat in claim_caveats(claims) for line in (md_escape(caveat), "")],
+                      *([md_escape(short), ""] if short else []),
                       md_escape(CLAIMS_EXPLAINED), "",
                       markdown_table(CLAIM_COLUMNS, rows),
                       *(["", md_escape(contrast[0]), "", markdown_table(contrast[1], contrast[2])] if contrast else [])])

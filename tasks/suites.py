@@ -36,6 +36,7 @@ class Claim:
     statement: str
     tasks: tuple[str, ...]  # the tasks the claim is about: checked on these alone
     source: str = "Zhou & Li (NeurIPS 2024)"
+    caveat: str = ""  # what a reader of this pair's verdicts should know, printed under the claim
 
 
 @dataclass(frozen=True)
@@ -89,13 +90,24 @@ def _paper_budget(name: str) -> int:
 
 ALL_ALGOS = ("pagar-gail", "pagar-vail", "gail", "vail", "iq-learn", "f-irl")
 
+IQ_LEARN_CAVEAT = (
+    "On the IQ-Learn rows: the authors' MiniGrid IQ-Learn script as stored in their repository "
+    "(minigrid/iq_learn/scripts/train.py of github.com/zwc662/PAGAR, both versions we could read) calls "
+    "update_parameters(demos, exps) on a method declared update_parameters(self, exps, demos), so the term of "
+    "IQ-Learn's objective meant to raise the implicit reward of the expert's samples raises that of the policy's own; "
+    "whether the paper's IQ-Learn curves came from that code we cannot tell. Ours implements the IQ-Learn authors' "
+    "objective (github.com/Div99/IQ-Learn; where it departs from their code, why, and the variants tried are in "
+    "pagar_bench/algorithms/iq_learn.py) and learns DoorKey-5x5 (benchmarks/sanity.py), but it is weak on these "
+    "tasks at these budgets too: a verdict here is about PAGAR against our IQ-Learn.")
+
 
 def _paper_claims(where: str, tasks: tuple[str, ...]) -> tuple[Claim, ...]:
     """The paper's MiniGrid claim, one pair at a time: PAGAR on GAIL's and on VAIL's loss
     reaches a higher return sooner than its base method and than IQ-Learn, the gap being
     widest with one demonstration (Zhou & Li 2024, Figure 2 and the transfer figure)."""
     return tuple(Claim(cand, base, f"PAGAR-GAIL and PAGAR-VAIL reach a higher return sooner than GAIL, VAIL and "
-                                   f"IQ-Learn {where}", tasks)
+                                   f"IQ-Learn {where}", tasks,
+                       caveat=IQ_LEARN_CAVEAT if base == "iq-learn" else "")
                  for cand, base in (("pagar-gail", "gail"), ("pagar-vail", "vail"),
                                     ("pagar-gail", "iq-learn"), ("pagar-vail", "iq-learn")))
 

@@ -107,6 +107,10 @@ def test_one_cell_at_two_budgets_is_two_runs_of_two_suites(tmp_path):
     assert "What the paper claims" not in (out / "minigrid-small.md").read_text()
     page = (out / "index.html").read_text()
     assert 'id="claims-minigrid-10demos"' in page and "pagar-gail &gt; gail" in page
+    # the IQ-Learn caveat once per board on the page, under the claim
+    from pagar_bench.tasks.suites import IQ_LEARN_CAVEAT
+
+    assert page.count(f"<p>{html.escape(IQ_LEARN_CAVEAT)}</p>") == len([b for b in data["boards"] if b.get("claims")])
     # a record in another suite's folder is filed under its own; where that holds a different
     # run of the cell, it stays put and is refused, never counted twice
     (out / "runs" / "minigrid" / cell).rename(tmp_path / "paper.json")

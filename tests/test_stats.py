@@ -302,6 +302,24 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
     assert "In short" not in stats.claims_markdown([{"demos": 10, "claims": few_rows}])
 
 
+def test_a_claims_caveat_is_stored_with_its_rows_and_printed_once_under_the_claim():
+    from pagar_bench.tasks.suites import IQ_LEARN_CAVEAT
+
+    rows = _claim_board(range(5), [0.9, 0.95, 1.0, 0.85, 0.9], [0.3, 0.4, 0.2, 0.5, 0.35]).pop("rows")
+    # the IQ-Learn pairs carry it (each task's row and the row over all), the others do not
+    assert {(r["baseline"], r.get("caveat")) for r in rows} == {("gail", None), ("vail", None),
+                                                                ("iq-learn", IQ_LEARN_CAVEAT)}
+    assert "update_parameters(demos, exps)" in IQ_LEARN_CAVEAT
+    text = stats.claims_markdown([{"demos": 1, "claims": rows}, {"demos": 10, "claims": rows}])
+    assert text.count(stats.md_escape(IQ_LEARN_CAVEAT)) == 1
+    # after the quoted claim, before the explanation of the readings
+    assert text.index("\n> PAGAR-GAIL") < text.index(stats.md_escape(IQ_LEARN_CAVEAT)) < \
+        text.index(stats.md_escape(stats.CLAIMS_EXPLAINED))
+    # rows without one (an older leaderboard.json) print none
+    bare = [{k: v for k, v in r.items() if k != "caveat"} for r in rows]
+    assert stats.claim_caveats(bare) == [] and "IQ-Learn rows" not in stats.claims_markdown([{"demos": 1, "claims": bare}])
+
+
 def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_reached():
     """Both sides reach success 1.0 halfway through their runs, so they tie at an equal
     budget (final and area) and at the protagonist frames both reached; PAGAR's protagonist
