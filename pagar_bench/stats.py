@@ -439,7 +439,7 @@ def verdict(p: Sequence[float], null: float = 0.5) -> str:
 def _claim_head(claim: Any) -> dict[str, Any]:
     head = {"candidate": claim.candidate, "baseline": claim.baseline, "statement": claim.statement,
             "source": claim.source, "tasks": list(claim.tasks)}
-    if getattr(claim, "caveat", ""):
+    if claim.caveat:
         head["caveat"] = claim.caveat
     return head
 
