@@ -511,13 +511,18 @@ def suite_progress(suite: str, published: Iterable[dict[str, Any]]) -> str:
             f"{', '.join(per_task)}.")
 
 
-def suite_markdown(suite: str, boards: Sequence[dict[str, Any]], progress: str = "") -> str:
-    """A suite's page; ``progress``: its :func:`suite_progress` line."""
+def suite_about(suite: str) -> str:
+    """What a suite is, in one sentence (its description; the custom board's own)."""
     from pagar_bench.tasks.suites import SUITES
 
     about = SUITES[suite].description if suite in SUITES else \
         "runs that follow no suite's protocol (custom grids, a changed --frames, evaluation or learner setting)"
-    parts = [f"# Leaderboard: {stats.md_escape(suite)}", "", stats.md_escape(about) + ".", "",
+    return about[:1].upper() + about[1:] + "."
+
+
+def suite_markdown(suite: str, boards: Sequence[dict[str, Any]], progress: str = "") -> str:
+    """A suite's page; ``progress``: its :func:`suite_progress` line."""
+    parts = [f"# Leaderboard: {stats.md_escape(suite)}", "", stats.md_escape(suite_about(suite)), "",
              *([stats.md_escape(progress), ""] if progress else []),
              f"Generated from the run records in `runs/` by `{PUBLISH_COMMAND}`; do not edit by hand."]
     claims = stats.claims_markdown(boards)
@@ -656,7 +661,7 @@ def _board_html(board: dict[str, Any]) -> str:
                None if e["normalised_iqm"] is None else e["normalised_iqm"][0], e["frames"][1],
                e["protagonist_frames"][1], e["runs_per_task"]] for e in entries]
     values = [[("" if v is None else v) for v in row] for row in values]
-    parts = [f'<section id="{_e(slug)}">', f"<h2>{_e(board['title'])}</h2>",
+    parts = [f'<section id="{_e(slug)}">', f"<h2>{_e(board['title'])}</h2>", f"<p>{_e(suite_about(board['suite']))}</p>",
              f"<p>Tasks: {_e(', '.join(stats.short_task(t) for t in board['tasks']))}. Ranked by IQM of the final "
              f"held-out success rate over runs and tasks ({_e(stats.RANK_TIES)}), 95% stratified-bootstrap "
              f"intervals "
@@ -672,7 +677,7 @@ def _board_html(board: dict[str, Any]) -> str:
     per_values = [[r["task"], r["algo"], r["runs"], r["budget"], r.get("protagonist_frames", [""])[0],
                    r["success"][0], r["acceptable"], "" if r["normalised_return"] is None else r["normalised_return"]]
                   for r in board["per_task"]]
-    parts += ["<h3>Per task</h3>",
+    parts += [f"<h3>{_e(stats.PER_TASK_TITLE)}</h3>",
               _html_table(stats.PER_TASK_COLUMNS, stats.per_task_rows(board), numeric=(2, 3, 4, 5, 6, 7),
                           values=per_values, table_id=f"tasks-{slug}", algo_columns=(1,))]
     if len(entries) > 1:
@@ -686,6 +691,7 @@ def _board_html(board: dict[str, Any]) -> str:
                   *[f"<p>{_e(caveat)}</p>" for caveat in stats.claim_caveats(board["claims"])],
                   *([f"<p><strong>{_e(short)}</strong></p>"] if (short := stats.claims_in_short([board])) else []),
                   f"<p>{_e(stats.CLAIMS_EXPLAINED)}</p>",
+                  *([f"<p>{_e(note)}</p>"] if (note := stats.claims_demo_note(board["claims"])) else []),
                   _html_table(stats.CLAIM_COLUMNS, claim_rows, sortable=False, table_id=f"claims-{slug}")]
     contrast = stats.contrast_table([board])
     if contrast:

@@ -489,10 +489,12 @@ def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any
     v = {k: verdict(p[k]) for k in CLAIM_READINGS}
     enough = min(runs) >= MIN_CLAIM_RUNS
     said = (f"equal env frames: final {v['final']}, sooner {v['area']}; equal protagonist "
-            f"frames (the paper's): final {v['matched']}, sooner {v['matched_area']}"
+            f"frames (the paper's): success there {v['matched']}, sooner {v['matched_area']}"
             if enough else f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side")
+    demo_sets = sorted({r["demos"].get("seed", 0) for a in (claim.candidate, claim.baseline) for t in tasks
+                        for r in by_algo[a][t]})
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks], **{k: _triple(p[k]) for k in CLAIM_READINGS},
-            "matched_protagonist_frames": matched_frames, "runs": runs, "verdict": said,
+            "matched_protagonist_frames": matched_frames, "runs": runs, "demo_sets": demo_sets, "verdict": said,
             **({"verdicts": v} if enough else {})}
 
 
@@ -719,7 +721,6 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     have_norm = all(not np.isnan(m).any() for m in normalised.values())
     agg = aggregates(success, reps=reps, seed=board_seed)
     agg_norm = aggregates(normalised, reps=reps, seed=board_seed, label="normalised") if have_norm else {}
-    per_task_success = task_means(success, reps=reps, seed=board_seed, tasks=tasks)
     entries = []
     for algo in used:
         runs = [r for t in tasks for r in used[algo][t]]
@@ -748,18 +749,15 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
         e["rank"] = entries[i - 1]["rank"] if i and standing(e) == standing(entries[i - 1]) else i + 1
     for e in entries:
         e["tied"] = sum(o["rank"] == e["rank"] for o in entries) > 1
-    per_task = []
-    for t_i, task in enumerate(tasks):
-        for algo in sorted(used):
-            per_task.append(_per_task_row(task, algo, used[algo][task], per_task_success[algo][t_i]))
-    partial_tasks = []
-    for task in partial:  # not ranked yet: each algorithm's runs of it, in the per-task table
+    per_task, partial_tasks = [], []
+    for task in tasks + partial:  # every run of each task, also those the ranking leaves out
         ran = _task_runs(by_algo, task)
         means = task_means({a: np.array([[r["final"]["success_rate"]] for r in rs]) for a, rs in ran.items()},
-                           reps=reps, seed=seed_for(board_seed, "partial task", task))
+                           reps=reps, seed=board_seed, tasks=[task])
         for algo, runs in ran.items():
             per_task.append(_per_task_row(task, algo, runs, means[algo][0]))
-        partial_tasks.append({"task": task, "runs": {a: len(rs) for a, rs in ran.items()}})
+        if task in partial:  # not ranked yet
+            partial_tasks.append({"task": task, "runs": {a: len(rs) for a, rs in ran.items()}})
     pairs = improvement(success, reps=improvement_reps, seed=board_seed) if len(used) > 1 else {}
     claims = check_claims(suite, by_algo, reps=improvement_reps, seed=board_seed)
     prof = profiles(success, reps=reps, seed=board_seed)
@@ -890,6 +888,7 @@ def leaderboard_rows(board: dict[str, Any]) -> list[list[str]]:
     return rows
 
 
+PER_TASK_TITLE = "Per task (every run of each task, also those the ranking above leaves out)"
 PER_TASK_COLUMNS = ("task", "algorithm", "runs", "budget (env frames)", "protagonist frames per run",
                     "mean success [95% CI]", "acceptable runs", "mean normalised return")
 
@@ -925,12 +924,13 @@ CLAIMS_EXPLAINED = (
     "task and draws PAGAR against its protagonist's frames and each baseline against its own, both cut at the same "
     "number of updates; its y-axis is the training "
     "episodes' return, smoothed over 30 updates, where ours is held-out success): both "
-    "sides' learning-curve success (30 held-out episodes a checkpoint, 100 at the last; interpolated) at the most "
+    "sides' learning-curve success (30 held-out episodes a checkpoint, 100 at the last; interpolated; the last is drawn apart from the "
+    "final success, on the same held-out seeds with the policy's actions sampled anew, so the two can differ) at the most "
     "protagonist frames both reached, i.e. the baseline halfway through its run, and its area up to there (the mean "
     "at 0%, 10%, ..., 100% of those frames). One row per task of the claim (each of the paper's "
     "plots is one instance of it) and, once every task has runs, one over all of them. Supported: the CI lies above "
     "0.5; contradicted: below; tied: exactly 0.5 at the point and both ends (as when every run of both sides has "
-    "one score); "
+    "the same score, all at 1.00 say: the reading cannot tell the two apart); "
     f"inconclusive: the CI holds 0.5 otherwise, an end at 0.5 included. No verdict before {MIN_CLAIM_RUNS} runs per task on each side. The comparisons are not corrected for "
     "their number (a dozen per board and reading): read one verdict alone with care.")
 
@@ -976,7 +976,7 @@ def contrast_table(boards: Sequence[dict[str, Any]]) -> tuple[str, list[str], li
                  f"share seeds{f' and the first {_first(few)}' if _one_demo_set(sets) else ''}: if anything, the CI "
                  f"is wider than a paired one); {_demo_sets_said(few, many, sets)} "
                  f"Supported: the CI lies above 0 (the gap is wider with {few}); contradicted: below 0; tied: exactly 0 at "
-                 f"the point and both ends (P the same with both); inconclusive otherwise. This reads "
+                 f"the point and both ends (P the same with both, as when it is 0.00 or 1.00 with each: every resample the same); inconclusive otherwise. This reads "
                  f"the contrast alone: whether the candidate is ahead is the table above's question.")
     return explained, header, rows
 
@@ -1020,6 +1020,20 @@ def claim_caveats(claims: Sequence[Mapping[str, Any]]) -> list[str]:
     return [c for c in dict.fromkeys(c.get("caveat", "") for c in claims) if c]
 
 
+def claims_demo_note(claims: Sequence[Mapping[str, Any]]) -> str:
+    """What the claims' intervals do not cover: the draw of the demonstrations (empty where
+    the rows do not say which sets the runs learn from, as in an older leaderboard.json)."""
+    sets = sorted({k for c in claims for k in c.get("demo_sets", ())})
+    if not sets:
+        return ""
+    if len(sets) == 1:
+        return (f"Every run these claims compare learns from demonstration set {sets[0]} of its task (every seed "
+                "the same demonstrations): the intervals resample runs, so they cover the learner's seed, not the "
+                "draw of the demonstrations.")
+    return (f"The runs these claims compare learn from demonstration sets {', '.join(map(str, sets))}: the intervals "
+            "resample runs, not demonstration sets.")
+
+
 def _covers_claim(row: Mapping[str, Any]) -> bool:
     """A claim or contrast row over every task of its claim, with enough runs for a verdict."""
     runs = row.get("runs")
@@ -1031,26 +1045,30 @@ def _covers_claim(row: Mapping[str, Any]) -> bool:
 def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
     """The bottom line of the claim tables of ``boards``: the paper's reading (the area at
     equal protagonist frames) over all of each claim's tasks, and, where the boards have it,
-    the contrast of demonstration counts on the same reading; empty before any such row."""
-    def said(c: Mapping[str, Any], null: float) -> str:  # the row's own words; older rows: from the stored P
-        words = c.get("verdicts", {}).get("matched_area") or verdict(c["matched_area"], null)
-        return f"{c['candidate']} > {c['baseline']} {words} {fmt_interval(c['matched_area'])}"
+    the contrast of demonstration counts on the same reading; then the same claims at equal
+    env frames (the area over the whole budget); empty before any such row."""
+    def said(c: Mapping[str, Any], null: float, reading: str) -> str:  # the row's own words; older rows: the stored P
+        words = c.get("verdicts", {}).get(reading) or verdict(c[reading], null)
+        return f"{c['candidate']} > {c['baseline']} {words} {fmt_interval(c[reading])}"
 
-    parts, contrasts = [], []
+    parts, contrasts, env_frames = [], [], []
     for board in boards:
         rows = [c for c in board.get("claims", []) if _covers_claim(c)]
         if rows:
             label = board.get("title", "").removeprefix(f"{board.get('suite')}, ") or _count(board["demos"])
-            parts.append(f"with {label}, " + ", ".join(said(c, 0.5) for c in rows))
+            parts.append(f"with {label}, " + ", ".join(said(c, 0.5, "matched_area") for c in rows))
+            env_frames.append(f"with {label}, " + ", ".join(said(c, 0.5, "area") for c in rows))
         gaps = [c for c in board.get("demo_contrast", []) if _covers_claim(c)]
         if gaps:
             few, many = gaps[0]["demos"]
             contrasts.append(f"the gap wider with {_count(few)} than with {many} (P with {few} minus P with {many}), "
-                             + ", ".join(said(c, 0.0) for c in gaps))
+                             + ", ".join(said(c, 0.0, "matched_area") for c in gaps))
     if not parts + contrasts:
         return ""
     return ("In short, on the paper's reading (the area under the success curve at equal protagonist frames, over "
             "all of the claim's tasks; P(candidate > baseline) [95% CI]): " + "; ".join(parts + contrasts) +
+            (". At equal env frames (the area over the whole budget, PAGAR's two policies counted): "
+             + "; ".join(env_frames) if env_frames else "") +
             ". The tables below give every reading and each task on its own.")
 
 
@@ -1068,6 +1086,7 @@ def claims_markdown(boards: Sequence[dict[str, Any]], heading: str = "##") -> st
                       *[line for caveat in claim_caveats(claims) for line in (md_escape(caveat), "")],
                       *([md_escape(short), ""] if short else []),
                       md_escape(CLAIMS_EXPLAINED), "",
+                      *([md_escape(note), ""] if (note := claims_demo_note(claims)) else []),
                       markdown_table(CLAIM_COLUMNS, rows),
                       *(["", md_escape(contrast[0]), "", markdown_table(contrast[1], contrast[2])] if contrast else [])])
 
@@ -1104,7 +1123,7 @@ def board_markdown(board: dict[str, Any], heading: str = "###") -> str:
     waiting = partial_tasks_text(board)
     if waiting:
         parts += ["", md_escape(waiting)]
-    parts += ["", "Per task:", "", markdown_table(PER_TASK_COLUMNS, per_task_rows(board))]
+    parts += ["", f"{PER_TASK_TITLE}:", "", markdown_table(PER_TASK_COLUMNS, per_task_rows(board))]
     if len(board["entries"]) > 1:
         header, rows = improvement_rows(board)
         parts += ["", "Probability of improvement, P(row > column) [95% CI]:", "", markdown_table(header, rows)]

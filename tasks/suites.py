@@ -140,16 +140,19 @@ SUITES: dict[str, Suite] = {
                                  "transfer plots; FourRooms is our addition and not part of the claim)",
                                  ("PAGAR/SimpleCrossingS9N2-v0", "PAGAR/SimpleCrossingS9N3-v0")),
             description="transfer: 10 demonstrations of SimpleCrossingS9N1, learned from and judged on S9N2, S9N3 "
-                        "and FourRooms (1M, 2M and 2M protagonist frames for PAGAR)",
+                        "and FourRooms (1M, 2M and 2M protagonist frames for PAGAR). S9N2 and S9N3 at their budgets "
+                        "are the paper's transfer plots; FourRooms, which the authors' plot script "
+                        "(minigrid/plots/draw.py of github.com/zwc662/PAGAR) does not draw, is our addition, at "
+                        "S9N3's budget",
         ),
         Suite(
             name="minigrid-small",
             tasks={"PAGAR/DoorKey-6x6-v0": 300_000, "PAGAR/SimpleCrossingS9N1-v0": 300_000},
             algos=("pagar-gail", "gail"), demos=(10,), seeds=(0, 1, 2), checkpoints=10,
             eval_episodes=20, final_eval_episodes=100,
-            description="two paper tasks at a few minutes a run: GAIL against PAGAR-GAIL, 3 seeds, at budgets below "
-                        "the paper's (0.3M frames in all, PAGAR's protagonist 0.15M): a quick look, not the paper's "
-                        "setting",
+            description="two paper tasks at a few minutes a run: GAIL against PAGAR-GAIL, 3 seeds, 0.3M frames in "
+                        "all (the paper's budget for DoorKey-6x6, a third of S9N1's; PAGAR's protagonist gets 0.15M, "
+                        "half the paper's on DoorKey-6x6): a quick look, not the paper's setting",
         ),
         Suite(
             name="quality-bar",

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from pagar_bench import stats
 from pagar_bench.cli import main
 from pagar_bench.files import write_json_atomic
 from pagar_bench.publish import publish, submit
@@ -107,6 +108,13 @@ def test_one_cell_at_two_budgets_is_two_runs_of_two_suites(tmp_path):
     assert "What the paper claims" not in (out / "minigrid-small.md").read_text()
     page = (out / "index.html").read_text()
     assert 'id="claims-minigrid-10demos"' in page and "pagar-gail &gt; gail" in page
+    # each board's section says what its suite is, as the suite's Markdown page does
+    from pagar_bench.publish import suite_about
+
+    for suite in ("minigrid", "minigrid-small"):
+        assert f"<p>{html.escape(suite_about(suite))}</p>" in page
+        assert f"\n\n{stats.md_escape(suite_about(suite))}\n\n" in (out / f"{suite}.md").read_text()
+    assert suite_about("minigrid").startswith("The paper's Figure 2 tasks") and suite_about("minigrid").endswith(".")
     # the IQ-Learn caveat once per board on the page, under the claim
     from pagar_bench.tasks.suites import IQ_LEARN_CAVEAT
 

@@ -151,6 +151,16 @@ def test_uneven_seed_counts_use_the_lowest_seeds_on_every_task_and_say_how_many_
     gail = next(e for e in stats.analyse(records, reps=REPS)[0]["entries"] if e["algo"] == "gail")
     assert (gail["runs_per_task"], gail["runs"], gail["left_out"], gail["seeds"]) == (3, 6, 1, "0-2")
     assert "(1 more left out)" in stats.leaderboard_rows({"entries": [gail]})[0][-1]
+    # the per-task table counts every run of a task, the one the ranking leaves out included
+    board = stats.analyse(records, reps=REPS)[0]
+    per_task = {(r["task"], r["algo"]): r for r in board["per_task"]}
+    s9n1 = per_task[("PAGAR/SimpleCrossingS9N1-v0", "gail")]
+    assert (s9n1["runs"], per_task[("PAGAR/DoorKey-6x6-v0", "gail")]["runs"]) == (4, 3)
+    assert s9n1["success"][0] == pytest.approx(np.mean([0.25 * s for s in range(4)]))
+    # and a task's row does not depend on the other tasks' runs: the same as on a board of it alone
+    alone = stats.analyse([r for r in records if r["task"] == "PAGAR/SimpleCrossingS9N1-v0"], reps=REPS)[0]
+    assert next(r for r in alone["per_task"] if r["algo"] == "gail") == s9n1
+    assert stats.PER_TASK_TITLE + ":" in stats.board_markdown(board)
 
 
 def test_a_task_with_fewer_runs_so_far_waits_beside_the_ranking_until_it_holds_as_much():
@@ -266,7 +276,7 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
         ("pagar-gail", ["DoorKey-6x6-v0"]), ("pagar-gail", ["SimpleCrossingS9N1-v0"]),
         ("pagar-gail", ["DoorKey-6x6-v0", "SimpleCrossingS9N1-v0"])]  # each task, then all of them
     assert all(r["verdict"] == "equal env frames: final supported, sooner supported; equal protagonist frames (the "
-                              "paper's): final supported, sooner supported" for r in claim_rows[:3])
+                              "paper's): success there supported, sooner supported" for r in claim_rows[:3])
     # at equal protagonist frames the baseline is read halfway through its run (the synthetic
     # curves reach half their final success there): PAGAR's 300k protagonist frames on DoorKey-6x6
     assert claim_rows[0]["matched_protagonist_frames"] == [300_000] and claim_rows[0]["matched"][0] == 1.0
@@ -297,6 +307,17 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
                             "protagonist frames") and stats.md_escape(short) in text
     assert f"with 10 demonstrations, pagar-gail > gail supported {stats.fmt_interval(c['matched_area'])}" in short
     assert "pagar-vail > vail" not in short  # not run: no verdict to give
+    # then the same pairs at equal env frames: the area over the whole budget
+    assert short.index("at equal protagonist frames") < short.index("At equal env frames (the area over the whole "
+                                                                     "budget, PAGAR's two policies counted): ")
+    assert f"pagar-gail > gail supported {stats.fmt_interval(c['area'])}" in short.split("At equal env frames")[1]
+    # every synthetic run learns from demonstration set 0: the intervals do not cover that draw
+    assert all(r["demo_sets"] == [0] for r in claim_rows if r["final"] is not None)
+    assert stats.md_escape(stats.claims_demo_note(claim_rows)) in text
+    assert "demonstration set 0 of its task" in stats.claims_demo_note(claim_rows)
+    two_sets = [{**claim_rows[0], "demo_sets": [0]}, {**claim_rows[1], "demo_sets": [1]}]
+    assert stats.claims_demo_note(two_sets).startswith("The runs these claims compare learn from demonstration sets 0, 1")
+    assert stats.claims_demo_note([{k: v for k, v in r.items() if k != "demo_sets"} for r in claim_rows]) == ""
     few_rows = few.pop("rows")
     assert stats.claims_in_short([{"demos": 10, "claims": few_rows}]) == ""  # 3 runs a side: no verdict yet
     assert "In short" not in stats.claims_markdown([{"demos": 10, "claims": few_rows}])
@@ -336,7 +357,7 @@ def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_re
     assert [row[k][0] for k in ("final", "area", "matched", "matched_area")] == [0.5, 0.5, 0.5, 1.0]
     # every run at 1.00 on the first three readings: tied, every resample exactly 0.5
     assert row["verdict"] == ("equal env frames: final tied, sooner tied; equal protagonist frames (the paper's): "
-                              "final tied, sooner supported")
+                              "success there tied, sooner supported")
     # the per-task curves (the paper's Figure 2) put each algorithm on its own protagonist frames
     curves = board["task_curves"]["PAGAR/DoorKey-6x6-v0"]
     assert [curves[a]["protagonist_frames"][-1] for a in ("pagar-gail", "gail")] == [300_000, 600_000]
@@ -541,11 +562,15 @@ def test_the_in_short_line_uses_each_rows_own_verdict_and_the_boards_title():
     """The summary repeats the table's words (decided on the unrounded P), not a second
     verdict of the stored, rounded values; the board is named as its title names it."""
     row = {"candidate": "pagar-gail", "baseline": "gail", "tasks": ["PAGAR/DoorKey-6x6-v0"], "on": ["DoorKey-6x6-v0"],
-           "runs": [5, 5], "matched_area": [0.7, 0.5, 0.9], "verdicts": {"matched_area": "supported"}}
+           "runs": [5, 5], "matched_area": [0.7, 0.5, 0.9], "area": [0.2, 0.0, 0.4],
+           "verdicts": {"matched_area": "supported", "area": "contradicted"}}
     board = {"suite": "minigrid-transfer", "demos": 10, "title": "minigrid-transfer, 10 demonstrations of S9N1",
              "claims": [row]}
     short = stats.claims_in_short([board])
     assert "with 10 demonstrations of S9N1, pagar-gail > gail supported 0.70 [0.50, 0.90]" in short
+    assert ("At equal env frames (the area over the whole budget, PAGAR's two policies counted): with 10 "
+            "demonstrations of S9N1, pagar-gail > gail contradicted 0.20 [0.00, 0.40]") in short
     older = {**row}
     older.pop("verdicts")  # a leaderboard.json from before the words were stored: judged from the stored P
     assert "gail inconclusive 0.70" in stats.claims_in_short([{**board, "claims": [older]}])
+    assert "gail contradicted 0.20" in stats.claims_in_short([{**board, "claims": [older]}])  # CI below 0.5
