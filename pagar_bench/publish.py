@@ -353,7 +353,7 @@ def plot_sample_efficiency(board: dict[str, Any], path: Path) -> None:
         axes[0].set_xlabel("env frames (every policy)")
         axes[1].set_xlabel("protagonist frames (mean over runs)")
     else:
-        axes[0].set_xlabel("fraction of each task's frame budget (budgets differ)")
+        axes[0].set_xlabel("fraction of each task's budget of env frames, every policy (budgets differ)")
     axes[0].set_ylabel("IQM held-out success rate")
     axes[0].set_ylim(-0.02, 1.02)
     for ax in axes:
@@ -383,7 +383,7 @@ def plot_task_curves(board: dict[str, Any], path: Path) -> None:
         ax.xaxis.set_major_formatter(fmt)
         ax.set_xlabel("protagonist frames")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right")
+        ax.legend(fontsize=7, loc="best")
     axes[0][0].set_ylabel("IQM held-out success rate")
     axes[0][0].set_ylim(-0.02, 1.02)
     fig.suptitle(_fit(fig, _label(board["title"], 80) + ": each task against protagonist frames (runs in brackets)"),
@@ -414,7 +414,7 @@ def plot_improvement(board: dict[str, Any], path: Path) -> None:
     ax.set_xlabel("Y (baseline)")
     ax.set_ylabel("X (candidate)")
     fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label="P(X > Y)")
-    fig.suptitle(_fit(fig, _label(board["title"], 80) + ": probability of improvement"), fontsize=10)
+    fig.suptitle(_fit(fig, _label(board["title"], 80) + ": probability of improvement, final held-out success"), fontsize=10)
     fig.tight_layout()
     _save(fig, path)
 

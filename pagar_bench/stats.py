@@ -870,8 +870,8 @@ RANK_TIES = ("compared to 6 decimals, so equal IQMs as printed can rank apart; t
              "acceptable share, and algorithms equal on all three share a rank, as 1=")
 
 LEADERBOARD_COLUMNS = ("rank", "algorithm", "acceptable runs", "IQM success [95% CI]", "mean success [95% CI]",
-                       "optimality gap [95% CI]", "IQM normalised return [95% CI]", "frames per run (all)",
-                       "protagonist frames per run", "seeds")
+                       "optimality gap [95% CI]", "IQM normalised return [95% CI]", "frames per run, all policies (lowest-highest)",
+                       "protagonist frames per run (lowest-highest)", "seeds")
 
 
 def leaderboard_rows(board: dict[str, Any]) -> list[list[str]]:
