@@ -768,9 +768,13 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
                     if status == "ok":
                         durations.append(time.time() - began)
                         report.completed.append(name)
-                        final = payload["record"]["final"]
+                        record = payload["record"]
+                        final = record["final"]
+                        # a resumed run: this sweep's share of it, then its whole wall time
+                        whole = f" ({_duration(record['wall_time_s'])} in all, resumed)" \
+                            if record.get("resumes") and "wall_time_s" in record else ""
                         say(f"done   {name}: success {final['success_rate']:.2f}"
-                            f"{' (acceptable)' if final['acceptable'] else ''}, {_duration(durations[-1])}")
+                            f"{' (acceptable)' if final['acceptable'] else ''}, {_duration(durations[-1])}{whole}")
                         if config.publish_to:
                             _publish_now(root, config.publish_to, say)
                     elif status == "died" and backend.retries_dead_workers and attempts[name] <= config.retries:
