@@ -866,23 +866,37 @@ def short_task(task: str) -> str:
 
 
 #: how the ranking breaks what the rounded tables show as equal
-RANK_TIES = ("compared to 6 decimals, so equal IQMs as printed can rank apart; ties go to the mean, then to the "
-             "acceptable share, and algorithms equal on all three share a rank, as 1=")
+RANK_TIES = ("compared to 6 decimals, so equal IQMs as printed can rank apart, and then both rows print their IQM "
+             "and mean to 3; ties go to the mean, then to the acceptable share, and algorithms equal on all three "
+             "share a rank, as 1=")
 
 LEADERBOARD_COLUMNS = ("rank", "algorithm", "acceptable runs", "IQM success [95% CI]", "mean success [95% CI]",
                        "optimality gap [95% CI]", "IQM normalised return [95% CI]", "frames per run, all policies (lowest-highest)",
                        "protagonist frames per run (lowest-highest)", "seeds")
 
 
+def _rank_digits(entries: Sequence[dict[str, Any]]) -> list[int]:
+    """Decimals of each entry's IQM and mean: 3 where the next rank up or down prints the same
+    two at 2 (so that a rank decided below the printed digits shows why), else 2."""
+    def printed(e: dict[str, Any]) -> tuple[str, str]:
+        return f"{e['iqm'][0]:.2f}", f"{e['mean'][0]:.2f}"
+
+    wider = set()  # ranks whose rows get a third decimal (every row of a shared rank alike)
+    for a, b in zip(entries, entries[1:]):
+        if a["rank"] != b["rank"] and printed(a) == printed(b):
+            wider |= {a["rank"], b["rank"]}
+    return [3 if e["rank"] in wider else 2 for e in entries]
+
+
 def leaderboard_rows(board: dict[str, Any]) -> list[list[str]]:
     """The leaderboard's cells as (unescaped) text, one list per ranked algorithm."""
     rows = []
-    for e in board["entries"]:
+    for e, digits in zip(board["entries"], _rank_digits(board["entries"])):
         left = f" ({e['left_out']} more left out)" if e["left_out"] else ""
         rows.append([f"{e['rank']}=" if e.get("tied") else str(e["rank"]), e["algo"],
                      f"{e['acceptable']}/{e['runs']} = {e['acceptance'][0]:.2f} "
                      f"[{e['acceptance'][1]:.2f}, {e['acceptance'][2]:.2f}]",
-                     fmt_interval(e["iqm"]), fmt_interval(e["mean"]), fmt_interval(e["optimality_gap"]),
+                     fmt_interval(e["iqm"], digits), fmt_interval(e["mean"], digits), fmt_interval(e["optimality_gap"]),
                      fmt_interval(e["normalised_iqm"]), fmt_frames(e["frames"]), fmt_frames(e["protagonist_frames"]),
                      f"{e['seeds']} ({e['runs_per_task']} per task){left}"])
     return rows

@@ -507,6 +507,26 @@ def test_exact_ties_share_a_rank_and_boards_do_not_share_resamples():
     assert one["iq-learn"][0] == ten["iq-learn"][0] and one["iq-learn"] != ten["iq-learn"]
 
 
+def test_ranks_decided_below_the_printed_digits_print_a_third_decimal():
+    def entry(algo, rank, iqm, mean, tied=False):
+        return {"algo": algo, "rank": rank, "tied": tied, "iqm": [iqm, iqm, 1.0], "mean": [mean, mean, 1.0],
+                "acceptable": 3, "runs": 3, "acceptance": [1.0, 0.4, 1.0], "optimality_gap": [0.0, 0.0, 0.0],
+                "normalised_iqm": None, "frames": [10, 10], "protagonist_frames": [10, 10], "seeds": "0-2",
+                "runs_per_task": 3, "left_out": 0}
+
+    # two tied at 1.000, then one at 0.998 (prints 1.00 too), then one well below
+    board = {"entries": [entry("f-irl", 1, 1.0, 1.0, True), entry("vail", 1, 1.0, 1.0, True),
+                         entry("gail", 3, 0.998, 0.998), entry("iq-learn", 4, 0.1, 0.1)]}
+    rows = stats.leaderboard_rows(board)
+    assert [r[3] for r in rows] == ["1.000 [1.000, 1.000]", "1.000 [1.000, 1.000]", "0.998 [0.998, 1.000]",
+                                    "0.10 [0.10, 1.00]"]
+    assert [r[4].split(" ")[0] for r in rows] == ["1.000", "1.000", "0.998", "0.10"]
+    assert rows[0][5] == "0.00 [0.00, 0.00]"  # the other columns keep 2
+    # apart as printed: 2 decimals everywhere
+    board["entries"][2] = entry("gail", 3, 0.9, 0.9)
+    assert [r[3].split(" ")[0] for r in stats.leaderboard_rows(board)] == ["1.00", "1.00", "0.90", "0.10"]
+
+
 def test_reps_must_be_a_positive_integer():
     with pytest.raises(stats.PagarBenchError, match="reps must be a positive integer"):
         stats.analyse(_board_records(), reps=0)
