@@ -450,14 +450,32 @@ def _claim_head(claim: Any) -> dict[str, Any]:
 CLAIM_READINGS = ("final", "area", "matched", "matched_area")
 
 
+def _compared(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str]
+              ) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """The runs a claim compares on ``tasks``, side -> task -> runs: each side's lowest seeds,
+    as many on every task as it has on its fewest."""
+    out = {}
+    for a in (claim.candidate, claim.baseline):
+        n = min(len(by_algo[a][t]) for t in tasks)
+        out[a] = {t: sorted(by_algo[a][t], key=lambda r: r["seed"])[:n] for t in tasks}
+    return out
+
+
+def _demo_sets(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str]
+               ) -> list[int]:
+    """The demonstration sets (``demo_seed``) the runs a claim compares learn from."""
+    return sorted({r["demos"].get("seed", 0) for side in _compared(claim, by_algo, tasks).values()
+                   for runs in side.values() for r in runs})
+
+
 def _claim_scores(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str]
                   ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int], list[int]]:
     """For a claim over ``tasks`` (every one of which both algorithms have run): each
     reading's (candidate, baseline) [run, task] score matrices, the runs a side (its fewest
     on a task; the lowest seeds) and each task's matched protagonist frames."""
     pair = (claim.candidate, claim.baseline)
-    n = {a: min(len(by_algo[a][t]) for t in tasks) for a in pair}
-    chosen = {a: {t: sorted(by_algo[a][t], key=lambda r: r["seed"])[:n[a]] for t in tasks} for a in pair}
+    chosen = _compared(claim, by_algo, tasks)
+    n = {a: len(chosen[a][tasks[0]]) for a in pair}
     # the paper's x-axis: protagonist frames. Both sides read off their learning curves at the
     # largest protagonist-frame count both reached (PAGAR's protagonist gets half the frames)
     x = {t: min(r["curve"][-1]["protagonist_frames"] for a in pair for r in chosen[a][t]) for t in tasks}
@@ -491,8 +509,7 @@ def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any
     said = (f"equal env frames: final {v['final']}, sooner {v['area']}; equal protagonist "
             f"frames (the paper's): success there {v['matched']}, sooner {v['matched_area']}"
             if enough else f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side")
-    demo_sets = sorted({r["demos"].get("seed", 0) for a in (claim.candidate, claim.baseline) for t in tasks
-                        for r in by_algo[a][t]})
+    demo_sets = _demo_sets(claim, by_algo, tasks)
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks], **{k: _triple(p[k]) for k in CLAIM_READINGS},
             "matched_protagonist_frames": matched_frames, "runs": runs, "demo_sets": demo_sets, "verdict": said,
             **({"verdicts": v} if enough else {})}
@@ -553,8 +570,7 @@ def _contrast_row(claim: Any, few: tuple[int, Mapping[str, Mapping[str, list[dic
             f"sooner {v['matched_area']}")
     enough = min(runs_few + runs_many) >= MIN_CLAIM_RUNS
     # which demonstration sets (``demo_seed``) the two counts' runs learn from
-    demo_sets = [sorted({r["demos"].get("seed", 0) for a in (claim.candidate, claim.baseline) for t in tasks
-                         for r in by[a][t]}) for by in (by_few, by_many)]
+    demo_sets = [_demo_sets(claim, by, tasks) for by in (by_few, by_many)]
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks], "demos": [n_few, n_many],
             "runs": [runs_few, runs_many], "demo_sets": demo_sets, **readings,
             "verdict": said if enough else
@@ -877,9 +893,9 @@ LEADERBOARD_COLUMNS = ("rank", "algorithm", "acceptable runs", "IQM success [95%
 
 def _rank_digits(entries: Sequence[dict[str, Any]]) -> list[int]:
     """Decimals of each entry's IQM and mean: 3 where the next rank up or down prints the same
-    two at 2 (so that a rank decided below the printed digits shows why), else 2."""
-    def printed(e: dict[str, Any]) -> tuple[str, str]:
-        return f"{e['iqm'][0]:.2f}", f"{e['mean'][0]:.2f}"
+    IQM at 2 (so that a rank decided below the printed digits shows why), else 2."""
+    def printed(e: dict[str, Any]) -> str:
+        return f"{e['iqm'][0]:.2f}"
 
     wider = set()  # ranks whose rows get a third decimal (every row of a shared rank alike)
     for a, b in zip(entries, entries[1:]):
@@ -1041,7 +1057,8 @@ def claims_demo_note(claims: Sequence[Mapping[str, Any]]) -> str:
     if not sets:
         return ""
     if len(sets) == 1:
-        return (f"Every run these claims compare learns from demonstration set {sets[0]} of its task (every seed "
+        return (f"Every run these claims compare learns from demonstration set {sets[0]} of the task it learns "
+                "from (every seed "
                 "the same demonstrations): the intervals resample runs, so they cover the learner's seed, not the "
                 "draw of the demonstrations.")
     return (f"The runs these claims compare learn from demonstration sets {', '.join(map(str, sets))}: the intervals "

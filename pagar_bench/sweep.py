@@ -770,8 +770,9 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
                         report.completed.append(name)
                         record = payload["record"]
                         final = record["final"]
-                        # a resumed run: this sweep's share of it, then its whole wall time
-                        whole = f" ({_duration(record['wall_time_s'])} in all, resumed)" \
+                        # a resumed run: this sweep's share of it, then the wall time its record counts (work
+                        # lost after the last checkpoint of an interrupted sweep is in neither)
+                        whole = f" ({_duration(record['wall_time_s'])} recorded in all, resumed)" \
                             if record.get("resumes") and "wall_time_s" in record else ""
                         say(f"done   {name}: success {final['success_rate']:.2f}"
                             f"{' (acceptable)' if final['acceptable'] else ''}, {_duration(durations[-1])}{whole}")

@@ -150,9 +150,10 @@ SUITES: dict[str, Suite] = {
             tasks={"PAGAR/DoorKey-6x6-v0": 300_000, "PAGAR/SimpleCrossingS9N1-v0": 300_000},
             algos=("pagar-gail", "gail"), demos=(10,), seeds=(0, 1, 2), checkpoints=10,
             eval_episodes=20, final_eval_episodes=100,
-            description="two paper tasks at a few minutes a run: GAIL against PAGAR-GAIL, 3 seeds, 0.3M frames in "
-                        "all (the paper's budget for DoorKey-6x6, a third of S9N1's; PAGAR's protagonist gets 0.15M, "
-                        "half the paper's on DoorKey-6x6): a quick look, not the paper's setting",
+            description="two paper tasks at a few minutes a run: GAIL against PAGAR-GAIL, 3 seeds, 0.3M env frames "
+                        "in all (GAIL's policy gets all of them: the paper's 0.3M protagonist frames on DoorKey-6x6, "
+                        "under a third of its 1M on S9N1; PAGAR's protagonist gets 0.15M, half the paper's on "
+                        "DoorKey-6x6): a quick look, not the paper's setting",
         ),
         Suite(
             name="quality-bar",

@@ -314,13 +314,29 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
     # every synthetic run learns from demonstration set 0: the intervals do not cover that draw
     assert all(r["demo_sets"] == [0] for r in claim_rows if r["final"] is not None)
     assert stats.md_escape(stats.claims_demo_note(claim_rows)) in text
-    assert "demonstration set 0 of its task" in stats.claims_demo_note(claim_rows)
+    assert "demonstration set 0 of the task it learns from" in stats.claims_demo_note(claim_rows)
     two_sets = [{**claim_rows[0], "demo_sets": [0]}, {**claim_rows[1], "demo_sets": [1]}]
     assert stats.claims_demo_note(two_sets).startswith("The runs these claims compare learn from demonstration sets 0, 1")
     assert stats.claims_demo_note([{k: v for k, v in r.items() if k != "demo_sets"} for r in claim_rows]) == ""
     few_rows = few.pop("rows")
     assert stats.claims_in_short([{"demos": 10, "claims": few_rows}]) == ""  # 3 runs a side: no verdict yet
     assert "In short" not in stats.claims_markdown([{"demos": 10, "claims": few_rows}])
+
+
+def test_a_claims_demo_sets_are_those_of_the_runs_it_compares():
+    """A sixth baseline seed on one task only, learnt from another demonstration set: the
+    DoorKey-6x6 row compares it (6 against 5) and names its set; the row over both tasks
+    compares each side's runs of every task (5 a side) and does not."""
+    tasks = (("PAGAR/DoorKey-6x6-v0", 600_000), ("PAGAR/SimpleCrossingS9N1-v0", 2_000_000))
+    records = [make_record(t, a, s, frames=f, episodes=20, success=0.5 + 0.1 * (s % 5),
+                           protagonist_share=0.5 if a.startswith("pagar") else 1.0)
+               for a in ("pagar-gail", "gail") for s in range(5) for t, f in tasks]
+    extra = make_record(tasks[0][0], "gail", 5, frames=600_000, episodes=20, success=0.5)
+    extra["demos"]["seed"] = 3
+    rows = [c for c in stats.analyse(records + [extra], reps=REPS)[0]["claims"] if c["baseline"] == "gail"]
+    assert [(r["on"], r["runs"], r["demo_sets"]) for r in rows] == [
+        (["DoorKey-6x6-v0"], [5, 6], [0, 3]), (["SimpleCrossingS9N1-v0"], [5, 5], [0]),
+        (["DoorKey-6x6-v0", "SimpleCrossingS9N1-v0"], [5, 5], [0])]
 
 
 def test_a_claims_caveat_is_stored_with_its_rows_and_printed_once_under_the_claim():
@@ -522,6 +538,9 @@ def test_ranks_decided_below_the_printed_digits_print_a_third_decimal():
                                     "0.10 [0.10, 1.00]"]
     assert [r[4].split(" ")[0] for r in rows] == ["1.000", "1.000", "0.998", "0.10"]
     assert rows[0][5] == "0.00 [0.00, 0.00]"  # the other columns keep 2
+    # the same IQM as printed, means apart: the IQM decided the rank, so both show 3 decimals
+    board["entries"][2] = entry("gail", 3, 0.998, 0.97)
+    assert [r[3].split(" ")[0] for r in stats.leaderboard_rows(board)] == ["1.000", "1.000", "0.998", "0.10"]
     # apart as printed: 2 decimals everywhere
     board["entries"][2] = entry("gail", 3, 0.9, 0.9)
     assert [r[3].split(" ")[0] for r in stats.leaderboard_rows(board)] == ["1.00", "1.00", "0.90", "0.10"]

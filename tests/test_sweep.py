@@ -301,9 +301,9 @@ def test_cli_sweep_killed_with_sigkill_midway_resumes_to_exactly_one_record_per_
     for name in checkpointed:  # a run killed after a checkpoint went on from it
         assert f"resume {name} from its last checkpoint" in second.stdout
         assert len(load_run(runs / f"{name}.json")["resumes"]) == 1
-        # its line says this sweep's share and, in brackets, the run's whole wall time
+        # its line says this sweep's share and, in brackets, the wall time its record counts
         done = next(line for line in second.stdout.splitlines() if line.startswith(f"done   {name}:"))
-        assert done.endswith(" in all, resumed)")
+        assert done.endswith(" recorded in all, resumed)")
     assert not (results / "partial").exists() or not list((results / "partial").iterdir())
     third = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
     assert third.returncode == 0 and "nothing to do" in third.stdout and _snapshot(runs) == after
