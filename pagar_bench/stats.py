@@ -461,18 +461,18 @@ def _compared(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]
     return out
 
 
-def _demo_sets(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str]
-               ) -> list[int]:
-    """The demonstration sets (``demo_seed``) the runs a claim compares learn from."""
-    return sorted({r["demos"].get("seed", 0) for side in _compared(claim, by_algo, tasks).values()
-                   for runs in side.values() for r in runs})
+def _demo_sets(chosen: Mapping[str, Mapping[str, list[dict[str, Any]]]]) -> list[int]:
+    """The demonstration sets (``demo_seed``) the runs ``chosen`` (side -> task -> runs, as
+    :func:`_compared` returns them) learn from."""
+    return sorted({r["demos"].get("seed", 0) for side in chosen.values() for runs in side.values() for r in runs})
 
 
 def _claim_scores(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str]
-                  ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int], list[int]]:
+                  ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int], list[int], list[int]]:
     """For a claim over ``tasks`` (every one of which both algorithms have run): each
     reading's (candidate, baseline) [run, task] score matrices, the runs a side (its fewest
-    on a task; the lowest seeds) and each task's matched protagonist frames."""
+    on a task; the lowest seeds), each task's matched protagonist frames and the
+    demonstration sets the compared runs learn from."""
     pair = (claim.candidate, claim.baseline)
     chosen = _compared(claim, by_algo, tasks)
     n = {a: len(chosen[a][tasks[0]]) for a in pair}
@@ -491,7 +491,7 @@ def _claim_scores(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, 
     }
     matrices = {k: tuple(np.array([[f(r, t) for r in chosen[a][t]] for t in tasks], dtype=float).T for a in pair)
                 for k, f in score.items()}
-    return matrices, [n[a] for a in pair], [int(x[t]) for t in tasks]
+    return matrices, [n[a] for a in pair], [int(x[t]) for t in tasks], _demo_sets(chosen)
 
 
 def _claim_seed(seed: int, claim: Any, reading: str, tasks: Sequence[str], *more: str) -> int:
@@ -502,14 +502,13 @@ def _claim_seed(seed: int, claim: Any, reading: str, tasks: Sequence[str], *more
 def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str], *,
                reps: int, seed: int) -> dict[str, Any]:
     """One claim checked over ``tasks`` (every one of which both algorithms have run)."""
-    matrices, runs, matched_frames = _claim_scores(claim, by_algo, tasks)
+    matrices, runs, matched_frames, demo_sets = _claim_scores(claim, by_algo, tasks)
     p = {k: improvement_interval(*matrices[k], reps, _claim_seed(seed, claim, k, tasks)) for k in CLAIM_READINGS}
     v = {k: verdict(p[k]) for k in CLAIM_READINGS}
     enough = min(runs) >= MIN_CLAIM_RUNS
     said = (f"equal env frames: final {v['final']}, sooner {v['area']}; equal protagonist "
             f"frames (the paper's): success there {v['matched']}, sooner {v['matched_area']}"
             if enough else f"no verdict before {MIN_CLAIM_RUNS} runs per task on each side")
-    demo_sets = _demo_sets(claim, by_algo, tasks)
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks], **{k: _triple(p[k]) for k in CLAIM_READINGS},
             "matched_protagonist_frames": matched_frames, "runs": runs, "demo_sets": demo_sets, "verdict": said,
             **({"verdicts": v} if enough else {})}
@@ -557,8 +556,8 @@ def _contrast_row(claim: Any, few: tuple[int, Mapping[str, Mapping[str, list[dic
                   many: tuple[int, Mapping[str, Mapping[str, list[dict[str, Any]]]]], tasks: Sequence[str], *,
                   reps: int, seed: int) -> dict[str, Any]:
     (n_few, by_few), (n_many, by_many) = few, many
-    m_few, runs_few, _ = _claim_scores(claim, by_few, tasks)
-    m_many, runs_many, _ = _claim_scores(claim, by_many, tasks)
+    m_few, runs_few, _, sets_few = _claim_scores(claim, by_few, tasks)
+    m_many, runs_many, _, sets_many = _claim_scores(claim, by_many, tasks)
     readings = {}
     for k in CONTRAST_READINGS:
         draws = [improvement_resamples(*m, reps, _claim_seed(seed, claim, k, tasks, "contrast", str(n)))
@@ -570,7 +569,7 @@ def _contrast_row(claim: Any, few: tuple[int, Mapping[str, Mapping[str, list[dic
             f"sooner {v['matched_area']}")
     enough = min(runs_few + runs_many) >= MIN_CLAIM_RUNS
     # which demonstration sets (``demo_seed``) the two counts' runs learn from
-    demo_sets = [_demo_sets(claim, by, tasks) for by in (by_few, by_many)]
+    demo_sets = [sets_few, sets_many]
     return {**_claim_head(claim), "on": [short_task(t) for t in tasks], "demos": [n_few, n_many],
             "runs": [runs_few, runs_many], "demo_sets": demo_sets, **readings,
             "verdict": said if enough else
