@@ -9,6 +9,7 @@ are kept and checked against what their comments promise.
 
 from __future__ import annotations
 
+import argparse
 import ast
 import re
 from pathlib import Path
@@ -104,3 +105,37 @@ def test_readme_python_blocks_run_as_written(tmp_path, monkeypatch):
     assert type(learner).__name__ == "PAGARGAIL" and learner.frames > 0
     obs, _ = gym.make("PAGAR/DoorKey-5x5-v0").reset(seed=0)
     assert learner.policy.predict(obs, deterministic=True)[0] in range(7)
+
+
+def _command_lines() -> list[str]:
+    """The README's shell commands: comments dropped, continuation lines joined, optional
+    ``[--flag value]`` parts kept as flags (they are options a reader may add)."""
+    lines = []
+    for block in re.findall(r"^```bash\n(.*?)^```", README.read_text(), flags=re.S | re.M):
+        for line in block.replace("\\\n", " ").splitlines():
+            line = re.sub(r"\s#.*$", "", line).replace("[", "").replace("]", "").strip()
+            lines += [part.strip() for part in line.split("&&") if part.strip()]
+    return lines
+
+
+def test_readme_commands_name_what_exists():
+    """Every ``pagar-bench`` command of the README parses with the CLI's own parser, and every
+    script it runs exists and knows the flags it is given."""
+    from pagar_bench.cli import build_parser
+
+    root = README.parent
+    lines = _command_lines()
+    cli = [line.split()[1:] for line in lines if line.startswith("pagar-bench ")]
+    scripts = [line.split() for line in lines if line.startswith(("python ", "bash "))]
+    assert len(cli) >= 8 and len(scripts) >= 10 and len(cli) + len(scripts) == len(lines), lines
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    for argv in cli:
+        args = parser.parse_args(argv)  # argparse exits (SystemExit) on an unknown command or flag
+        assert args.command == argv[0]
+        for flag in (a for a in argv if a.startswith("--")):  # spelled out, not an abbreviation argparse accepts
+            assert flag in commands[argv[0]]._option_string_actions, f"pagar-bench {argv[0]} has no {flag}"
+    for _, path, *argv in scripts:
+        source = (root / path).read_text()
+        for flag in (a for a in argv if a.startswith("--")):
+            assert f'"{flag}"' in source, f"{path} has no {flag} option (README: {path} {' '.join(argv)})"
