@@ -20,8 +20,9 @@ import numpy as np
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def _blocks() -> list[str]:
-    return re.findall(r"^```python\n(.*?)^```", README.read_text(), flags=re.S | re.M)
+def _fenced(lang: str) -> list[str]:
+    """The README's ```lang code blocks, in order."""
+    return re.findall(rf"^```{lang}\n(.*?)^```", README.read_text(), flags=re.S | re.M)
 
 
 class _Shown(ast.NodeTransformer):
@@ -47,7 +48,7 @@ def test_readme_python_blocks_run_as_written(tmp_path, monkeypatch):
     from pagar_bench.reward import LearnedReward
     from pagar_bench.wrappers import LearnedRewardWrapper
 
-    blocks = _blocks()
+    blocks = _fenced("python")
     assert len(blocks) == 5, "a Python block was added to or taken from the README: give it its checks here"
     monkeypatch.chdir(tmp_path)
     # the reward the wrapper block loads (any saved reward of a MiniGrid task: same spaces)
@@ -56,7 +57,6 @@ def test_readme_python_blocks_run_as_written(tmp_path, monkeypatch):
         "model": "expert",
         "env_or_task": None,  # the user's own env: the CartPole task block 1 makes
         "policy": lambda obs: int(obs[2] > 0),  # a callable obs -> action (push the way the pole leans)
-        "_shown": [],
     }
     shown_by_block = []
     for i, code in enumerate(blocks, 1):
@@ -111,7 +111,7 @@ def _command_lines() -> list[str]:
     """The README's shell commands: comments dropped, continuation lines joined, optional
     ``[--flag value]`` parts kept as flags (they are options a reader may add)."""
     lines = []
-    for block in re.findall(r"^```bash\n(.*?)^```", README.read_text(), flags=re.S | re.M):
+    for block in _fenced("bash"):
         for line in block.replace("\\\n", " ").splitlines():
             line = re.sub(r"\s#.*$", "", line).replace("[", "").replace("]", "").strip()
             lines += [part.strip() for part in line.split("&&") if part.strip()]
