@@ -8,13 +8,15 @@
 # to this checkout's HEAD (refused if that worktree has edits), with its own .venv (set up by
 # scripts/env.sh on first use); scripts/leaderboard_minigrid.sh then runs there in the
 # background, writing results into this checkout's runs/ and publishing into its
-# leaderboards/. Commit what lands here. Stop it with: pkill -f leaderboard_minigrid.sh; the
+# leaderboards/. Commit what lands here. Stop it with
+#   pkill -f leaderboard_minigrid.sh; pkill -f "pagar-bench sweep"
+# (the script, then the sweep of its current stage; the sweep's workers die with it); the
 # runs in flight resume from their checkpoints at the next start.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 TREE="${PAGAR_BENCH_WORKTREE:-$(dirname "$ROOT")/pagar-bench-sweep}"
 if pgrep -f "leaderboard_minigrid.sh" >/dev/null; then
-    echo "a leaderboard sweep is already running (pkill -f leaderboard_minigrid.sh to stop it)" >&2
+    echo "a leaderboard sweep is already running (stop it: pkill -f leaderboard_minigrid.sh; pkill -f \"pagar-bench sweep\")" >&2
     exit 2
 fi
 if [ ! -e "$TREE/.git" ]; then

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The first small real leaderboard: GAIL against PAGAR-GAIL on DoorKey-6x6 and
 # SimpleCrossingS9N1, 10 demonstrations, seeds 0-2, 300k frames a run (suite minigrid-small,
-# pagar_bench/tasks/suites.py), as a resumable sweep into runs/minigrid-small, published into
+# tasks/suites.py), as a resumable sweep into runs/minigrid-small, published into
 # leaderboards/ (tables, plots, index.html) and the README's tables refreshed.
 #
 # Kill it at any moment (Ctrl-C, kill -9) and run it again: only the missing runs are run.

@@ -1,15 +1,11 @@
 """Regenerate the tables in README.md from the recorded benchmark results.
 
-Every figure in the README comes from a JSON file under ``benchmarks/results/`` written
-by a script in ``benchmarks/``; this fills the blocks between
-``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` markers. Run after the benchmarks:
-
-    python benchmarks/experts_minigrid.py
-    python benchmarks/experts_continuous.py
-    python benchmarks/view_equivalence.py
-    python benchmarks/sanity.py && python benchmarks/sanity.py --preset doorkey6
-    pagar-bench publish leaderboards --out leaderboards
-    python scripts/update_readme.py
+Every figure in the README comes from a JSON file written by a command of this repository:
+``benchmarks/results/*.json`` by the scripts in ``benchmarks/``, and
+``leaderboards/leaderboard.json`` by ``pagar-bench publish``; this fills the blocks between
+``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` markers. Run it after the commands
+that write those files, listed in the README under "Regenerating the numbers above" (each
+table also names the command that produced it).
 """
 
 from __future__ import annotations

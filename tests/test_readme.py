@@ -5,12 +5,17 @@ folder, with three stand-ins for what the snippets leave to the reader (``model`
 ``env_or_task``, ``policy``), the saved reward block 4 loads put where it looks, and every
 ``.learn(frames)`` call cut to one rollout. The values the snippets show (bare expressions)
 are kept and checked against what their comments promise.
+
+The maintainer's guide (docs/maintaining.md) cannot rot silently either: every path, task
+id, module, function and test it names in code font exists, and its commands parse.
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import importlib
+import importlib.util
 import re
 from pathlib import Path
 
@@ -18,11 +23,12 @@ import gymnasium as gym
 import numpy as np
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+MAINTAINING = README.parent / "docs" / "maintaining.md"
 
 
-def _fenced(lang: str) -> list[str]:
-    """The README's ```lang code blocks, in order."""
-    return re.findall(rf"^```{lang}\n(.*?)^```", README.read_text(), flags=re.S | re.M)
+def _fenced(lang: str, path: Path = README) -> list[str]:
+    """The ```lang code blocks of ``path`` (the README), in order."""
+    return re.findall(rf"^```{lang}\n(.*?)^```", path.read_text(), flags=re.S | re.M)
 
 
 class _Shown(ast.NodeTransformer):
@@ -107,11 +113,11 @@ def test_readme_python_blocks_run_as_written(tmp_path, monkeypatch):
     assert learner.policy.predict(obs, deterministic=True)[0] in range(7)
 
 
-def _command_lines() -> list[str]:
-    """The README's shell commands: comments dropped, continuation lines joined, optional
-    ``[--flag value]`` parts kept as flags (they are options a reader may add)."""
+def _command_lines(path: Path = README) -> list[str]:
+    """The shell commands of ``path`` (the README): comments dropped, continuation lines
+    joined, optional ``[--flag value]`` parts kept as flags (they are options a reader may add)."""
     lines = []
-    for block in _fenced("bash"):
+    for block in _fenced("bash", path):
         for line in block.replace("\\\n", " ").splitlines():
             line = re.sub(r"\s#.*$", "", line).replace("[", "").replace("]", "").strip()
             lines += [part.strip() for part in line.split("&&") if part.strip()]
@@ -121,13 +127,20 @@ def _command_lines() -> list[str]:
 def test_readme_commands_name_what_exists():
     """Every ``pagar-bench`` command of the README parses with the CLI's own parser, and every
     script it runs exists and knows the flags it is given."""
-    from pagar_bench.cli import build_parser
-
-    root = README.parent
     lines = _command_lines()
     cli = [line.split()[1:] for line in lines if line.startswith("pagar-bench ")]
     scripts = [line.split() for line in lines if line.startswith(("python ", "bash "))]
     assert len(cli) >= 8 and len(scripts) >= 10 and len(cli) + len(scripts) == len(lines), lines
+    _check_commands(cli, scripts, "README")
+
+
+def _check_commands(cli: list[list[str]], scripts: list[list[str]], where: str) -> None:
+    """``cli``: ``pagar-bench`` argument lists, each parsed by the CLI's own parser with its
+    flags spelled out; ``scripts``: ``python|bash PATH ARGS`` lines, each PATH a file of the
+    repository whose source names every ``--flag`` it is given."""
+    from pagar_bench.cli import build_parser
+
+    root = README.parent
     parser = build_parser()
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
     for argv in cli:
@@ -138,4 +151,130 @@ def test_readme_commands_name_what_exists():
     for _, path, *argv in scripts:
         source = (root / path).read_text()
         for flag in (a for a in argv if a.startswith("--")):
-            assert f'"{flag}"' in source, f"{path} has no {flag} option (README: {path} {' '.join(argv)})"
+            assert f'"{flag}"' in source, f"{path} has no {flag} option ({where}: {path} {' '.join(argv)})"
+
+
+# -- docs/maintaining.md ----------------------------------------------------------------
+
+#: where each package's modules live (pyproject's package-dir; DESIGN.md fixes the layout)
+_PACKAGE_DIRS = {"pagar_bench": "pagar_bench", "tasks": "pagar_bench.tasks", "wrappers": "pagar_bench.wrappers"}
+#: first parts of paths that running things makes, not that the repository holds
+_RUNTIME = {"runs", ".venv", "..", "~"}
+#: what ends a file's name (``run.json``), not a module's attribute
+_FILE_SUFFIXES = {"py", "md", "json", "sh", "toml", "safetensors", "npz", "png", "html", "log", "lock", "tmp",
+                  "zip", "pt", "pkl"}
+_PATH = re.compile(r"[\w.~<>*-]+(?:/[\w.<>*-]*)+")  # tasks/spec.py, leaderboards/runs/<suite>/, PAGAR/...
+_DOTTED = re.compile(r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)+(?:\(\))?")  # pagar_bench.sweep, sweep.plan, Learner.load
+_TEST = re.compile(r"test_\w+")
+_MISSING = object()
+
+
+def _short_names() -> dict[str, list[tuple[str, str | None]]]:
+    """What a dotted name's first part may mean: a module of the package by its file's stem
+    (a package by its folder's name), or a top-level class, function or constant by the
+    modules defining it: ``name -> [(module, attribute or None)]``, read from the sources."""
+    root = README.parent
+    names: dict[str, list[tuple[str, str | None]]] = {}
+    for folder, package in _PACKAGE_DIRS.items():
+        for path in sorted((root / folder).rglob("*.py")):
+            if "__pycache__" in path.parts or path.name == "__main__.py":  # importing it runs the CLI
+                continue
+            parts = path.relative_to(root / folder).with_suffix("").parts
+            module = ".".join((package, *(parts[:-1] if parts[-1] == "__init__" else parts)))
+            names.setdefault(module.rsplit(".", 1)[-1], []).append((module, None))
+            for node in ast.parse(path.read_text()).body:
+                if isinstance(node, (ast.ClassDef, ast.FunctionDef)):
+                    defined = [node.name]
+                elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+                    targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+                    defined = [t.id for t in targets if isinstance(t, ast.Name)]
+                else:
+                    continue
+                for name in defined:
+                    names.setdefault(name, []).append((module, name))
+    return names
+
+
+def _attribute(obj, name: str):
+    """``obj.name``: a submodule first (``pagar_bench.tasks.spec`` is the module, not the
+    function the package re-exports), then an attribute, then a declared but unset class
+    attribute (a dataclass field without default, an annotated ``ClassVar``) as ``None``."""
+    if hasattr(obj, "__path__") and importlib.util.find_spec(f"{obj.__name__}.{name}") is not None:
+        return importlib.import_module(f"{obj.__name__}.{name}")
+    if hasattr(obj, name):
+        return getattr(obj, name)
+    if isinstance(obj, type) and any(name in vars(k).get("__annotations__", {}) for k in obj.__mro__):
+        return None
+    return _MISSING
+
+
+def _name_problem(token: str, names: dict) -> str | None:
+    first, *rest = token.removesuffix("()").split(".")
+    for module, attr in names[first]:
+        obj = importlib.import_module(module)
+        for part in ([attr] if attr else []) + rest:
+            obj = _MISSING if obj is None else _attribute(obj, part)
+            if obj is _MISSING:
+                break
+        else:
+            return None
+    return f"{token}: no such name in {', '.join(sorted({m for m, _ in names[first]}))}"
+
+
+def _path_problem(token: str) -> str | None:
+    from pagar_bench.errors import PagarBenchError
+    from pagar_bench.tasks import spec
+
+    first = token.split("/", 1)[0]
+    if first == "PAGAR":  # a task id
+        if "<" in token or "*" in token:
+            return None
+        try:
+            return None if spec(token).id == token else f"{token}: the task's id is {spec(token).id}"
+        except PagarBenchError:
+            return f"{token}: no task has this id"
+    if first.startswith("<") or first in _RUNTIME:  # relative to a placeholder, or made by running
+        return None
+    pattern = re.sub(r"<[^>/]*>", "*", token).rstrip("/")  # runs/<suite>/ must match something
+    return None if any(README.parent.glob(pattern)) else f"{token}: no such file or folder in the repository"
+
+
+def test_maintaining_guide_names_what_exists():
+    """Every repository path (up to a placeholder: ``leaderboards/runs/<suite>/`` must match
+    a folder), task id, module, function (``pagar_bench.sweep.sweep``, ``sweep.plan``,
+    ``Learner.load``) and test the maintainer's guide names in code font or in its commands
+    exists; its links resolve; its shell commands parse as the README's do. Dotted names that
+    are not the package's (``torch.load``) and paths under ``runs/`` are left alone."""
+    root = README.parent
+    text = MAINTAINING.read_text()
+    inline = re.findall(r"`([^`\n]+)`", re.sub(r"^```.*?^```", "", text, flags=re.S | re.M))
+    lines = _command_lines(MAINTAINING)
+    tokens = dict.fromkeys(tok for chunk in inline + lines for tok in chunk.split())
+    names = _short_names()
+    tests = {node.name for path in sorted((root / "tests").glob("test_*.py"))
+             for node in ast.walk(ast.parse(path.read_text())) if isinstance(node, ast.FunctionDef)}
+    problems, checked = [], {"paths": 0, "names": 0, "tests": 0}
+    for tok in tokens:
+        if _PATH.fullmatch(tok):
+            kind, problem = "paths", _path_problem(tok)
+        elif _DOTTED.fullmatch(tok) and tok.split(".")[-1] not in _FILE_SUFFIXES and tok.split(".")[0] in names:
+            kind, problem = "names", _name_problem(tok, names)
+        elif _TEST.fullmatch(tok):
+            kind, problem = "tests", None if tok in tests else f"{tok}: no such test in tests/"
+        else:
+            continue
+        checked[kind] += 1
+        if problem:
+            problems.append(problem)
+    assert not problems, "docs/maintaining.md names what is not there:\n" + "\n".join(problems)
+    # the rules still see the guide (a change of its style could make them match nothing)
+    assert checked["paths"] >= 60 and checked["names"] >= 60 and checked["tests"] >= 10, checked
+
+    links = [t for t in re.findall(r"\]\(([^)\s]+)\)", text) if not t.startswith(("http://", "https://", "#"))]
+    broken = [t for t in links if not (MAINTAINING.parent / t.split("#")[0]).exists()]
+    assert links and not broken, f"docs/maintaining.md links to what is not there: {broken}"
+
+    cli = [line.split()[1:] for line in lines if line.startswith("pagar-bench ")]
+    scripts = [line.split() for line in lines if line.startswith(("python ", "bash "))]
+    assert cli and scripts and len(cli) + len(scripts) == len(lines), lines
+    _check_commands(cli, scripts, "docs/maintaining.md")
