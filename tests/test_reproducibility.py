@@ -114,6 +114,17 @@ def test_the_record_says_everything_needed_to_reproduce_it_and_its_command_does_
     for key in ("versions", "git_commit", "seed", "eval", "learner_config", "run"):
         assert key in record
     assert {"torch", "numpy", "gymnasium", "minigrid", "stable-baselines3"} <= set(record["versions"])
+    from pagar_bench.provenance import git_dirty
+    from pagar_bench.records import InvalidRunError, validate_run
+
+    assert record["status"] == "finished" and record["resumes"] == []
+    assert record["git_dirty"] is git_dirty() and isinstance(record["git_dirty"], bool)  # this test runs in a checkout
+    valid = _comparable(record)
+    validate_run(valid)  # what train writes is what the published schema describes, field by field
+    for bad in ({"git_dirty": "no"}, {"status": "done"}, {"resumes": [{"frames": 5, "wall_time_s": 1.0, "x": 1}]},
+                {"reproduce": {**valid["reproduce"], "torch_threads": 0}}, {"error": 3}):
+        with pytest.raises(InvalidRunError, match=next(iter(bad))):
+            validate_run({**valid, **bad})
     command = shlex.split(record["reproduce"]["command"])
     assert command[:2] == ["pagar-bench", "train"] and "--out" not in command
     env = dict(os.environ, PYTHONHASHSEED="12345", OMP_NUM_THREADS="1")
