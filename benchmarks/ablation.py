@@ -66,9 +66,9 @@ def run_config(cell: dict, args: argparse.Namespace):
 def stale_settings(record: dict, cell: dict, args: argparse.Namespace) -> dict:
     """The learner settings on which a finished run differs from what its cell trains with
     now (a default changed since it was made): ``{"learner.k": (recorded, now)}``."""
-    from pagar_bench.sweep import _learner_diff
+    from pagar_bench.protocol import learner_diff
 
-    return _learner_diff(record, run_config(cell, args))
+    return learner_diff(record, run_config(cell, args))
 
 
 def run_cell(cell: dict, args: argparse.Namespace) -> dict:
@@ -106,7 +106,7 @@ def table(args: argparse.Namespace, records: dict[str, list[dict]], argv: list[s
 
 def main(argv: list[str] | None = None) -> int:
     from pagar_bench.files import load_json_limited, write_json_atomic
-    from pagar_bench.sweep import parse_int_list
+    from pagar_bench.protocol import parse_int_list
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--name", required=True, help="the ablation's folder and JSON name")

@@ -172,7 +172,8 @@ def plot(records: list[dict], path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from pagar_bench.sweep import SweepConfig, grid, parse_int_list, sweep
+    from pagar_bench.protocol import SweepConfig, grid, parse_int_list
+    from pagar_bench.sweep import sweep
     from pagar_bench.tasks.suites import suite
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])

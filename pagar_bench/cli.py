@@ -191,7 +191,8 @@ def _typed_overrides(pairs: Sequence[str], algos: Sequence[str]) -> dict:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from pagar_bench.sweep import SweepConfig, parse_int_list, sweep
+    from pagar_bench.protocol import SweepConfig, grid, parse_int_list
+    from pagar_bench.sweep import sweep
     from pagar_bench.tasks.suites import suite
 
     algos = args.algos.split(",") if args.algos else None
@@ -205,7 +206,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         backend=args.backend, workers=args.workers, ray_address=args.ray_address, artifacts=not args.no_artifacts,
         publish_to=args.publish_to)
     if args.dry_run:
-        from pagar_bench.sweep import grid, plan
+        from pagar_bench.sweep import plan
 
         todo, done, damaged = plan(args.results, grid(config), move=False)
         for cell in todo:
@@ -359,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_demo)
 
     from pagar_bench.stats import DEFAULT_REPS, IMPROVEMENT_REPS
-    from pagar_bench.sweep import BACKENDS
+    from pagar_bench.protocol import BACKENDS
     from pagar_bench.tasks.suites import SUITES
 
     p = sub.add_parser("sweep", help="run a grid of (task, algorithm, demos, seed), resumably",

@@ -31,7 +31,7 @@ Decisions:
   works offline) and whitelisted by hash in a Content-Security-Policy, so even a markup
   injection that slipped through could not run a script.
 - **Published records are filed by suite** (``runs/<suite>/<cell>.json``, the suite of
-  :func:`pagar_bench.stats.record_suite`). A cell's name says task, algorithm, demos and
+  :func:`pagar_bench.protocol.record_suite`). A cell's name says task, algorithm, demos and
   seed but not the budget, so two suites that run one task at two budgets (DoorKey-6x6 at
   300k frames in ``minigrid-small``, 600k in ``minigrid``) would otherwise claim the same
   file. A sweep's results folder stays flat: one sweep is one budget per task.
@@ -53,6 +53,7 @@ from typing import Any, Iterable, Mapping, NamedTuple, Sequence
 from pagar_bench import stats
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.files import atomic_file, load_json_limited, write_json_atomic
+from pagar_bench.protocol import record_placement, record_suite
 from pagar_bench.records import (MAX_RECORD_DEPTH, SCHEMA_FILE, InvalidRunError, load_runs, record_cell_name,
                                  validate_run)
 
@@ -73,7 +74,7 @@ def runs_folder(results: str | os.PathLike) -> Path:
 
 def published_path(runs: Path, record: dict[str, Any]) -> Path:
     """Where a published leaderboard keeps ``record``: ``runs/<suite>/<cell>.json``."""
-    return runs / stats.record_suite(record) / f"{record_cell_name(record)}.json"
+    return runs / record_suite(record) / f"{record_cell_name(record)}.json"
 
 
 def _suite_folders(runs: Path) -> list[Path]:
@@ -102,8 +103,8 @@ def load_records_with_paths(folder: str | os.PathLike) -> tuple[list[tuple[dict[
         problems += bad
         for r in records:
             path = sub / f"{record_cell_name(r)}.json"
-            if stats.record_suite(r) != sub.name:
-                problems.append(f"{path}: a run of suite {stats.record_suite(r)}, filed under {sub.name}")
+            if record_suite(r) != sub.name:
+                problems.append(f"{path}: a run of suite {record_suite(r)}, filed under {sub.name}")
             else:
                 found.append((r, path))
                 filed.add(path)
@@ -189,7 +190,7 @@ def add_records(records: Sequence[dict[str, Any]], into: str | os.PathLike, *, r
 class Submitted(NamedTuple):
     """What :func:`submit` did: the cells added, those already there, and for each of them
     (board, why): the board it is ranked on and, for ``custom``, why it is not a suite's
-    (:func:`pagar_bench.sweep.record_placement`)."""
+    (:func:`pagar_bench.protocol.record_placement`)."""
 
     added: list[str]
     present: list[str]
@@ -214,8 +215,6 @@ def submit(path: str | os.PathLike, into: str | os.PathLike = "leaderboards") ->
         if len(encoded) > (1 << 20):
             raise InvalidRunError(f"{path}: run {i}: {len(encoded):,} bytes, more than the 1 MiB a record may have")
     file_by_suite(Path(into) / "runs")
-    from pagar_bench.sweep import record_placement
-
     added, present = add_records(records, into)
     return Submitted(added, present, {record_cell_name(r): record_placement(r) for r in records})
 

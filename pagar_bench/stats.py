@@ -74,6 +74,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 
 from pagar_bench.errors import PagarBenchError
+from pagar_bench.protocol import record_suite
 
 DEFAULT_REPS = 2000
 # P(X > Y)'s resamples (rliable's get_interval_estimates default): with 5 runs a side its
@@ -386,14 +387,6 @@ def curve_at_fractions(record: dict[str, Any], key: str = "success_rate",
     xs = np.array([p["frames"] for p in record["curve"]], dtype=float)
     ys = np.array([p[key] for p in record["curve"]], dtype=float)
     return np.interp(np.asarray(fractions) * (record["run"]["frames"] if budget is None else budget), xs, ys)
-
-
-def record_suite(record: dict[str, Any]) -> str:
-    """The suite a run belongs to: its task at its exact budget, made with the suite's
-    settings (:func:`pagar_bench.sweep.record_suite`); ``custom`` otherwise."""
-    from pagar_bench.sweep import record_suite as suite_of_record
-
-    return suite_of_record(record)
 
 
 def board_key(record: dict[str, Any]) -> tuple[str, int, str]:

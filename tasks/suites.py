@@ -8,7 +8,7 @@ seeds are only defaults: a sweep may narrow or widen them and stay in the suite.
 
 A run record does not name its suite: the publisher files a run under the first suite
 that lists its task at exactly its frame budget (:func:`suites_of`) and whose settings it
-was made with (:func:`pagar_bench.sweep.record_suite`: evaluation schedule and mode,
+was made with (:func:`pagar_bench.protocol.record_suite`: evaluation schedule and mode,
 demonstration seed and quality, overrides, learner settings). A run made with ``--frames``
 or any of those changed, or on a task outside every suite, goes to the ``custom`` board
 instead of being compared with runs of another protocol.

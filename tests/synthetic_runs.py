@@ -48,7 +48,7 @@ def _run_settings(task: str, algo: str, seed: int, demos: int, frames: int, epis
     is one (so the record is ranked on that suite's board), else two checkpoints of
     ``episodes`` held-out episodes (the custom board)."""
     from pagar_bench.algorithms import ALGORITHMS  # only here: spawned fake workers would pay for torch
-    from pagar_bench.sweep import suite_cell
+    from pagar_bench.protocol import suite_cell
     from pagar_bench.tasks.suites import SUITES, suites_of
     from pagar_bench.training import RunConfig
 

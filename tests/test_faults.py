@@ -573,7 +573,8 @@ def test_a_sweep_killed_at_random_moments_driver_and_workers_ends_with_one_valid
     results, rng = tmp_path / "results", random.Random(11)
     tests_dir = str(Path(__file__).resolve().parent)
     script = ("import sys; sys.path.insert(0, sys.argv[1]);"
-              "from synthetic_runs import fake_job; from pagar_bench.sweep import SweepConfig, sweep;"
+              "from synthetic_runs import fake_job; from pagar_bench.protocol import SweepConfig;"
+              "from pagar_bench.sweep import sweep;"
               "sweep(SweepConfig(results=sys.argv[2], tasks=[sys.argv[3]], algos=['gail', 'pagar-gail'], demos=[2],"
               " seeds=[0, 1, 2, 3], frames=256, checkpoints=2, eval_episodes=2, final_eval_episodes=4, workers=2),"
               " progress=False, log=lambda m: None, job=fake_job)")

@@ -8,6 +8,7 @@ from rliable import library, metrics
 
 from pagar_bench import stats
 from pagar_bench.errors import PagarBenchError
+from pagar_bench.protocol import record_placement, record_suite
 from synthetic_runs import make_record
 
 REPS = 200
@@ -206,8 +207,6 @@ def test_a_run_at_a_suites_budget_but_not_with_its_settings_is_ranked_on_the_cus
 
 
 def test_a_custom_runs_placement_says_why_it_is_not_the_suites():
-    from pagar_bench.sweep import record_placement
-
     base = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=600_000)
     assert record_placement(base) == ("minigrid", "")
     board, why = record_placement({**base, "run": {**base["run"], "eval_episodes": 5}})
@@ -222,10 +221,10 @@ def test_what_does_not_change_a_runs_protocol_keeps_it_on_the_suites_board():
     base = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=600_000)
     # how often it saved itself; its own task named as the source of its demonstrations
     for change in ({"checkpoint_every": 12_345}, {"demo_task": "PAGAR/DoorKey-6x6-v0"}):
-        assert stats.record_suite({**base, "run": {**base["run"], **change}}) == "minigrid", change
+        assert record_suite({**base, "run": {**base["run"], **change}}) == "minigrid", change
     # a submission stating only what the schema requires is not judged by defaults it never chose
     bare = {k: base["run"][k] for k in ("task", "demos", "frames", "seed")}
-    assert stats.record_suite({**base, "algo": "bc", "run": {**bare, "algo": "bc"}}) == "minigrid"
+    assert record_suite({**base, "algo": "bc", "run": {**bare, "algo": "bc"}}) == "minigrid"
     # no sweep cell has 0 demonstrations: a board of its own, not a crash
     zero = {**base, "run": {**base["run"], "demos": 0}, "demos": {**base["demos"], "episodes": 0}}
     assert stats.board_key(zero) == ("custom", 0, "optimal")
@@ -237,14 +236,14 @@ def test_a_run_made_with_other_learner_settings_than_the_suites_is_ranked_on_the
 
     base = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=600_000)
     lr = learner_class("gail").default_config(spec("PAGAR/DoorKey-6x6-v0")).lr
-    assert stats.record_suite({**base, "learner_config": {"lr": lr}}) == "minigrid"
+    assert record_suite({**base, "learner_config": {"lr": lr}}) == "minigrid"
     # a hyperparameter tuned by hand (or a default changed since): another experiment
-    assert stats.record_suite({**base, "learner_config": {"lr": lr * 3}}) == "custom"
+    assert record_suite({**base, "learner_config": {"lr": lr * 3}}) == "custom"
     # somebody else's algorithm (a submission) follows the protocol by its evaluation and demonstrations
     theirs = {**base, "algo": "bc", "learner_config": {"lr": 5.0}, "run": {**base["run"], "algo": "bc",
                                                                            "overrides": {"lr": 5.0}}}
-    assert stats.record_suite(theirs) == "minigrid"
-    assert stats.record_suite({**theirs, "run": {**theirs["run"], "final_eval_episodes": 20}}) == "custom"
+    assert record_suite(theirs) == "minigrid"
+    assert record_suite({**theirs, "run": {**theirs["run"], "final_eval_episodes": 20}}) == "custom"
 
 
 def test_same_records_same_report_byte_for_byte():

@@ -13,7 +13,8 @@ import pytest
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.publish import is_published, publish
 from pagar_bench.records import cell_name, load_run
-from pagar_bench.sweep import SweepConfig, eta_seconds, grid, parse_int_list, plan, sweep
+from pagar_bench.protocol import SweepConfig, grid, parse_int_list
+from pagar_bench.sweep import eta_seconds, plan, sweep
 from synthetic_runs import fake_job, make_record
 
 TASK = "PAGAR/DoorKey-5x5-v0"
@@ -216,7 +217,7 @@ def test_two_sweeps_cannot_write_to_one_folder(tmp_path, monkeypatch):
     monkeypatch.setenv("SYNTHETIC_SLEEP", "30")
     holder = subprocess.Popen([sys.executable, "-c", (
         "import sys; sys.path.insert(0, sys.argv[1]);"
-        "from synthetic_runs import fake_job; from pagar_bench.sweep import SweepConfig, sweep;"
+        "from synthetic_runs import fake_job; from pagar_bench.protocol import SweepConfig; from pagar_bench.sweep import sweep;"
         f"sweep(SweepConfig(results=sys.argv[2], tasks=['{TASK}'], algos=['gail'], seeds=[0], frames=256,"
         " workers=1), progress=False, job=fake_job)"), str(Path(__file__).parent), str(tmp_path)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -369,7 +370,6 @@ def test_run_cell_discards_a_checkpoint_it_cannot_resume_and_reuses_a_finished_r
 
 
 def test_transfer_cells_learn_from_another_tasks_demonstrations():
-    from pagar_bench.sweep import SweepConfig, grid
     from pagar_bench.tasks.suites import suites_of
 
     cells = grid(SweepConfig(results="unused", suite="minigrid-transfer", algos=["gail"], seeds=[0]))

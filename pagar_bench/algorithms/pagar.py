@@ -168,7 +168,7 @@ class PAGARConfig(AdversarialConfig):
     policy_reward: str = "corrected"  # "discriminator" | "corrected" | "log-pi-A": what PPO maximises (module doc)
 
     # fields added after runs were recorded, and the value those runs had (what the sweep
-    # compares a record without the field against: pagar_bench.sweep._learner_diff)
+    # compares a record without the field against: pagar_bench.protocol.learner_diff)
     ADDED_FIELDS: ClassVar[dict[str, Any]] = {"off_policy_entropy": True, "regret_clamp": True,
                                               "reward_first": False}
 
