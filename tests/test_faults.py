@@ -56,11 +56,15 @@ TINY_BY_ALGO = {
     "gail": TINY, "vail": TINY, "pagar-gail": TINY, "pagar-vail": TINY,
     "pagar-firl": TINY,
     "f-irl": dict(n_envs=2, n_steps=32, minibatch_size=32, epochs=1, classifier_steps=2, classifier_batch=32),
-    "iq-learn": dict(n_envs=1, learning_starts=32, buffer_size=4096),
+    "iq-learn": dict(n_envs=1, learning_starts=32, buffer_size=4096, iteration_frames=32),  # an iteration: 32 steps
 }
-if "iteration_frames" in {f.name for f in __import__("dataclasses").fields(learner_class("iq-learn").Config)}:
-    TINY_BY_ALGO["iq-learn"]["iteration_frames"] = 32  # one iteration: 32 env steps
 ALGOS = list(TINY_BY_ALGO)
+
+
+def test_the_fault_tests_cover_every_registered_algorithm():
+    from pagar_bench.algorithms import ALGORITHMS
+
+    assert sorted(TINY_BY_ALGO) == sorted(ALGORITHMS)  # a new learner needs its tiny settings here
 
 
 def _run(algo: str, frames: int = 512, every: int = 128, **kwargs) -> training.RunConfig:

@@ -28,7 +28,7 @@ import sys
 import pytest
 
 from pagar_bench import training
-from pagar_bench.algorithms import learner_class
+from pagar_bench.algorithms import ALGORITHMS
 from digests import learner_digest
 
 TASK = "PAGAR/DoorKey-5x5-v0"
@@ -40,10 +40,8 @@ BUDGETS = {  # (frames, overrides): several iterations, every loss term exercise
     "gail": (768, dict(PPO_TINY, reward_steps=2)),
     "vail": (768, dict(PPO_TINY, reward_steps=2)),
     "f-irl": (768, dict(PPO_TINY, reward_steps=2, classifier_steps=4, classifier_batch=64)),
-    "iq-learn": (384, dict(n_envs=1, learning_starts=128, buffer_size=4096)),
+    "iq-learn": (384, dict(n_envs=1, learning_starts=128, buffer_size=4096, iteration_frames=64)),
 }
-if "iteration_frames" in {f.name for f in dataclasses.fields(learner_class("iq-learn").Config)}:
-    BUDGETS["iq-learn"][1]["iteration_frames"] = 64
 # evaluation dominates these runs (an untrained policy plays to the 250-step horizon), so
 # the curve has three points: frame 0, the middle and the end
 #: what measures the machine, not the run; and the checkout's state (commit, uncommitted
@@ -63,6 +61,10 @@ def _comparable(record: dict) -> dict:
     out = {k: v for k, v in record.items() if k not in MACHINE_FIELDS and k != "_learner"}
     out["curve"] = [{k: v for k, v in p.items() if k != "wall_time_s"} for p in record["curve"]]
     return json.loads(json.dumps(out))
+
+
+def test_the_budgets_cover_every_registered_algorithm():
+    assert sorted(BUDGETS) == sorted(ALGORITHMS)  # a new learner needs its tiny budget here
 
 
 @pytest.mark.parametrize("algo", list(BUDGETS))
@@ -92,8 +94,6 @@ def test_another_seed_gives_another_record():
 
 
 def test_a_run_on_successful_demonstrations_records_the_seeds_they_passed_over():
-    import dataclasses
-
     record = training.train(dataclasses.replace(_run("gail"), demo_quality="successful"), tensorboard=False)
     assert record["demos"]["quality"] == "successful" and record["demos"]["passed_over_seeds"] == []  # never fails
     from pagar_bench.records import InvalidRunError, validate_run
