@@ -219,16 +219,20 @@ TABLES = {
 }
 
 
-def main() -> int:
-    readme = ROOT / "README.md"
-    text = readme.read_text()
+def render(text: str, warn=lambda message: print(message, file=sys.stderr)) -> str:
+    """``text`` (the README) with every table block filled from the recorded results."""
     for name, fn in TABLES.items():
         pattern = re.compile(rf"(<!-- table:{name} -->\n)(?:.*?\n)?(<!-- /table:{name} -->)", re.S)
         if not pattern.search(text):
-            print(f"README.md has no table:{name} block", file=sys.stderr)
+            warn(f"README.md has no table:{name} block")
             continue
         text = pattern.sub(lambda m: m.group(1) + fn() + "\n" + m.group(2), text)
-    readme.write_text(text)
+    return text
+
+
+def main() -> int:
+    readme = ROOT / "README.md"
+    readme.write_text(render(readme.read_text()))
     return 0
 
 
