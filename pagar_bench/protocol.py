@@ -8,8 +8,12 @@ suite's defaults filled in). The same cells decide where a finished record is ra
 on ``custom`` otherwise, with the settings that differ said in words
 (:func:`record_placement`). :mod:`pagar_bench.sweep` runs the cells;
 :mod:`pagar_bench.stats` and :mod:`pagar_bench.publish` ask this module where a record
-belongs. It reads the suites (:mod:`pagar_bench.tasks.suites`), the task registry and the
-learners' default configs, and nothing downstream of them.
+belongs. It reads the suites (:mod:`pagar_bench.tasks.suites`), the task registry, the
+learners' default configs and the run's config (:class:`pagar_bench.training.RunConfig`),
+none of which reads a sweep's, the statistics' or a leaderboard's code. :class:`SweepConfig`
+also carries how a sweep runs (backend, workers, retries, where to publish): it is the
+``sweep`` command's flags, one to one, and :func:`grid` refuses a bad one before anything
+runs.
 """
 
 from __future__ import annotations

@@ -2,45 +2,73 @@
 commands make of the committed results, so no figure there can be typed in or left stale:
 ``pagar-bench publish`` regenerates every leaderboard file from ``leaderboards/runs/`` alone,
 and ``scripts/update_readme.py`` every README table from ``benchmarks/results/`` and
-``leaderboards/leaderboard.json``."""
+``leaderboards/leaderboard.json``.
+
+Both read the files as committed (``HEAD``) when the tests run in a git checkout: a sweep
+publishing beside them changes the working tree's ``leaderboards/`` at any moment, and a
+record that has landed but is not committed yet is not a published figure. The code that
+regenerates them is the checkout's own."""
 
 from __future__ import annotations
 
 import importlib.util
+import io
 import shutil
+import subprocess
+import tarfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
-LEADERBOARDS = ROOT / "leaderboards"
+#: what the two commands read and write
+PUBLISHED = ("leaderboards", "benchmarks/results", "README.md", "scripts/update_readme.py")
+
+
+@pytest.fixture(scope="module")
+def committed(tmp_path_factory) -> Path:
+    """A folder holding :data:`PUBLISHED` as committed, or as they are outside a git checkout."""
+    out = tmp_path_factory.mktemp("committed")
+    try:
+        archive = subprocess.run(["git", "archive", "--format=tar", "HEAD", *PUBLISHED], cwd=ROOT,
+                                 capture_output=True, timeout=120, check=True).stdout
+    except (OSError, subprocess.SubprocessError):  # an sdist, no git: the files as they are
+        for name in PUBLISHED:
+            (shutil.copytree if (ROOT / name).is_dir() else shutil.copy2)(ROOT / name, out / name)
+        return out
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(out, filter="data")
+    return out
 
 
 def _files(folder: Path) -> dict[str, Path]:
     return {p.relative_to(folder).as_posix(): p for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def test_the_committed_leaderboards_are_what_publish_makes_of_their_runs(tmp_path):
+def test_the_committed_leaderboards_are_what_publish_makes_of_their_runs(committed, tmp_path):
     from pagar_bench.publish import publish
 
     out = tmp_path / "leaderboards"
-    shutil.copytree(LEADERBOARDS / "runs", out / "runs")
+    shutil.copytree(committed / "leaderboards" / "runs", out / "runs")
     publish(out, out)
-    committed, made = _files(LEADERBOARDS), _files(out)
-    assert sorted(committed) == sorted(made)  # no file missing, none left over from older boards
+    have, made = _files(committed / "leaderboards"), _files(out)
+    assert sorted(have) == sorted(made)  # no file missing, none left over from older boards
     assert len([n for n in made if n.startswith("runs/")]) >= 100  # the real boards, not an empty folder
     # the text files byte for byte; a PNG's bytes depend on matplotlib's and freetype's
     # versions, which the package does not pin, so plots are checked for presence only
     stale = [name for name, path in made.items()
-             if path.suffix != ".png" and path.read_bytes() != committed[name].read_bytes()]
-    assert not stale, (f"{stale}: committed leaderboards differ from what "
+             if path.suffix != ".png" and path.read_bytes() != have[name].read_bytes()]
+    assert not stale, (f"{stale}: the committed leaderboards differ from what "
                        "`pagar-bench publish leaderboards --out leaderboards` makes of leaderboards/runs")
 
 
-def test_the_readme_tables_are_what_update_readme_makes_of_the_recorded_results():
-    spec = importlib.util.spec_from_file_location("update_readme", ROOT / "scripts" / "update_readme.py")
+def test_the_readme_tables_are_what_update_readme_makes_of_the_recorded_results(committed):
+    script = committed / "scripts" / "update_readme.py"  # its ROOT: the committed files
+    spec = importlib.util.spec_from_file_location("update_readme", script)
     update_readme = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(update_readme)
     missing = []
-    text = (ROOT / "README.md").read_text()
+    text = (committed / "README.md").read_text()
     assert update_readme.render(text, warn=missing.append) == text, \
-        "README tables are stale: run `python scripts/update_readme.py`"
+        "the committed README's tables are stale: run `python scripts/update_readme.py` and commit it"
     assert not missing and len(update_readme.TABLES) >= 10  # every table has its block

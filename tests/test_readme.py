@@ -166,6 +166,11 @@ _FILE_SUFFIXES = {"py", "md", "json", "sh", "toml", "safetensors", "npz", "png",
 _PATH = re.compile(r"[\w.~<>*-]+(?:/[\w.<>*-]*)+")  # tasks/spec.py, leaderboards/runs/<suite>/, PAGAR/...
 _DOTTED = re.compile(r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)+(?:\(\))?")  # pagar_bench.sweep, sweep.plan, Learner.load
 _TEST = re.compile(r"test_\w+")
+_IDENTIFIER = re.compile(r"_?[a-z]\w*_\w*|_[a-z]\w*|[A-Z][A-Z0-9_]{2,}")  # _setup, git_dirty, TINY_BY_ALGO
+#: dotted names that are not the package's: other libraries, and attributes of a run record or env
+_NOT_OURS = {"torch", "np", "gym", "env", "self", "info", "final"}
+#: words in code font that are placeholders or git's, not names of this repository
+_PLACEHOLDERS = {"HEAD", "NAME"}
 _MISSING = object()
 
 
@@ -243,8 +248,10 @@ def test_maintaining_guide_names_what_exists():
     """Every repository path (up to a placeholder: ``leaderboards/runs/<suite>/`` must match
     a folder), task id, module, function (``pagar_bench.sweep.sweep``, ``sweep.plan``,
     ``Learner.load``) and test the maintainer's guide names in code font or in its commands
-    exists; its links resolve; its shell commands parse as the README's do. Dotted names that
-    are not the package's (``torch.load``) and paths under ``runs/`` are left alone."""
+    exists, and every other identifier it names bare (``_setup``, ``TINY_BY_ALGO``) appears in
+    the sources; its links resolve; its shell commands parse as the README's do. Dotted names
+    of other libraries and of records (``torch.load``, ``final.threshold``) and paths under
+    ``runs/`` are left alone; any other dotted name must start with one of ours."""
     root = README.parent
     text = MAINTAINING.read_text()
     inline = re.findall(r"`([^`\n]+)`", re.sub(r"^```.*?^```", "", text, flags=re.S | re.M))
@@ -253,14 +260,23 @@ def test_maintaining_guide_names_what_exists():
     names = _short_names()
     tests = {node.name for path in sorted((root / "tests").glob("test_*.py"))
              for node in ast.walk(ast.parse(path.read_text())) if isinstance(node, ast.FunctionDef)}
-    problems, checked = [], {"paths": 0, "names": 0, "tests": 0}
+    sources = "\n".join(p.read_text() for folder in ("pagar_bench", "tasks", "wrappers", "tests", "benchmarks", "scripts")
+                        for p in sorted((root / folder).rglob("*")) if p.suffix in (".py", ".json", ".sh"))
+    problems, checked = [], {"paths": 0, "names": 0, "tests": 0, "identifiers": 0}
     for tok in tokens:
         if _PATH.fullmatch(tok):
             kind, problem = "paths", _path_problem(tok)
-        elif _DOTTED.fullmatch(tok) and tok.split(".")[-1] not in _FILE_SUFFIXES and tok.split(".")[0] in names:
-            kind, problem = "names", _name_problem(tok, names)
+        elif _DOTTED.fullmatch(tok) and tok.split(".")[-1] not in _FILE_SUFFIXES:
+            first = tok.split(".")[0]
+            if first in _NOT_OURS:
+                continue
+            kind = "names"
+            problem = _name_problem(tok, names) if first in names else f"{tok}: {first} is no module or name of ours"
         elif _TEST.fullmatch(tok):
             kind, problem = "tests", None if tok in tests else f"{tok}: no such test in tests/"
+        elif _IDENTIFIER.fullmatch(tok) and tok not in _PLACEHOLDERS:  # a method, field or list named bare
+            kind = "identifiers"
+            problem = None if re.search(rf"\b{tok}\b", sources) else f"{tok}: named nowhere in the sources"
         else:
             continue
         checked[kind] += 1
@@ -268,7 +284,8 @@ def test_maintaining_guide_names_what_exists():
             problems.append(problem)
     assert not problems, "docs/maintaining.md names what is not there:\n" + "\n".join(problems)
     # the rules still see the guide (a change of its style could make them match nothing)
-    assert checked["paths"] >= 60 and checked["names"] >= 60 and checked["tests"] >= 10, checked
+    assert checked["paths"] >= 60 and checked["names"] >= 60 and checked["tests"] >= 10 and checked["identifiers"] >= 20, \
+        checked
 
     links = [t for t in re.findall(r"\]\(([^)\s]+)\)", text) if not t.startswith(("http://", "https://", "#"))]
     broken = [t for t in links if not (MAINTAINING.parent / t.split("#")[0]).exists()]

@@ -118,10 +118,12 @@ def test_the_record_says_everything_needed_to_reproduce_it_and_its_command_does_
     from pagar_bench.records import InvalidRunError, validate_run
 
     assert record["status"] == "finished" and record["resumes"] == []
-    assert record["git_dirty"] is git_dirty() and isinstance(record["git_dirty"], bool)  # this test runs in a checkout
+    # None outside a git checkout (an sdist, no git, a repository git will not read); the
+    # checkout's state itself may change under a test run, so only its type is pinned
+    assert record["git_dirty"] in (True, False, None) and (record["git_dirty"] is None) == (git_dirty() is None)
+    validate_run(json.loads(json.dumps({k: v for k, v in record.items() if k != "_learner"})))  # as train wrote it
     valid = _comparable(record)
-    validate_run(valid)  # what train writes is what the published schema describes, field by field
-    for bad in ({"git_dirty": "no"}, {"status": "done"}, {"resumes": [{"frames": 5, "wall_time_s": 1.0, "x": 1}]},
+    for bad in ({"git_dirty": "no"}, {"status": "done"}, {"status": "diverged"}, {"resumes": [{"frames": 5, "wall_time_s": 1.0, "x": 1}]},
                 {"reproduce": {**valid["reproduce"], "torch_threads": 0}}, {"error": 3}):
         with pytest.raises(InvalidRunError, match=next(iter(bad))):
             validate_run({**valid, **bad})
