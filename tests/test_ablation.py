@@ -1,17 +1,14 @@
 """benchmarks/ablation.py: variants of a learner's config run through the leaderboard's
 pipeline, finished runs reused, the table written."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from script_modules import load_script
 
 
 def _ablation(tmp_path, monkeypatch):
-    spec_ = importlib.util.spec_from_file_location("ablation", Path(__file__).parents[1] / "benchmarks" / "ablation.py")
-    module = importlib.util.module_from_spec(spec_)
-    spec_.loader.exec_module(module)
+    module = load_script("benchmarks/ablation.py")
     monkeypatch.setattr(module, "RESULTS", tmp_path)
     return module
 

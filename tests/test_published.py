@@ -11,7 +11,6 @@ regenerates them is the checkout's own."""
 
 from __future__ import annotations
 
-import importlib.util
 import io
 import shutil
 import subprocess
@@ -19,6 +18,7 @@ import tarfile
 from pathlib import Path
 
 import pytest
+from script_modules import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 #: what the two commands read and write
@@ -64,9 +64,7 @@ def test_the_committed_leaderboards_are_what_publish_makes_of_their_runs(committ
 
 def test_the_readme_tables_are_what_update_readme_makes_of_the_recorded_results(committed):
     script = committed / "scripts" / "update_readme.py"  # its ROOT: the committed files
-    spec = importlib.util.spec_from_file_location("update_readme", script)
-    update_readme = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(update_readme)
+    update_readme = load_script(script)
     missing = []
     text = (committed / "README.md").read_text()
     assert update_readme.render(text, warn=missing.append) == text, \

@@ -388,11 +388,10 @@ def test_transfer_cells_learn_from_another_tasks_demonstrations():
 
 def test_sanity_imports_a_presets_finished_runs_from_another_sweep_only_with_its_settings(tmp_path, capsys):
     import dataclasses
-    import importlib.util
 
-    spec_ = importlib.util.spec_from_file_location("sanity", Path(__file__).parents[1] / "benchmarks" / "sanity.py")
-    sanity = importlib.util.module_from_spec(spec_)
-    spec_.loader.exec_module(sanity)
+    from script_modules import load_script
+
+    sanity = load_script("benchmarks/sanity.py")
     cells = grid(SweepConfig(results=str(tmp_path), suite="doorkey6", seeds=[0]))
     source, dest = tmp_path / "leaderboard", tmp_path / "sanity"
     (source / "runs").mkdir(parents=True)

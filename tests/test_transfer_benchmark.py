@@ -1,16 +1,14 @@
 """benchmarks/transfer.py's bookkeeping: which retrain files a table reads, where it goes, and
 which finished retrains it refuses to mix in (no training here)."""
 
-import importlib.util
 import json
 from pathlib import Path
 
+from script_modules import load_script
+
 
 def _transfer():
-    spec_ = importlib.util.spec_from_file_location("transfer", Path(__file__).parents[1] / "benchmarks" / "transfer.py")
-    module = importlib.util.module_from_spec(spec_)
-    spec_.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/transfer.py")
 
 
 TASK = "PAGAR/DoorKey-6x6-v0"
