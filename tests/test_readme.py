@@ -17,6 +17,7 @@ import ast
 import importlib
 import importlib.util
 import re
+import tomllib
 from pathlib import Path
 
 import gymnasium as gym
@@ -156,8 +157,9 @@ def _check_commands(cli: list[list[str]], scripts: list[list[str]], where: str) 
 
 # -- docs/maintaining.md ----------------------------------------------------------------
 
-#: where each package's modules live (pyproject's package-dir; DESIGN.md fixes the layout)
-_PACKAGE_DIRS = {"pagar_bench": "pagar_bench", "tasks": "pagar_bench.tasks", "wrappers": "pagar_bench.wrappers"}
+#: where each package's modules live: folder -> package, from pyproject's package-dir
+_PACKAGE_DIRS = {folder: package for package, folder in tomllib.loads(
+    (README.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"].items()}
 #: first parts of paths that running things makes, not that the repository holds
 _RUNTIME = {"runs", ".venv", "..", "~"}
 #: what ends a file's name (``run.json``), not a module's attribute
