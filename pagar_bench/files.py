@@ -30,7 +30,7 @@ import uuid
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -56,7 +56,8 @@ class WriteError(PagarBenchError, OSError):
 def _write_error(path: Path, e: OSError) -> WriteError:
     why = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is exceeded",
            errno.EROFS: "the file system is read-only", errno.EACCES: "permission denied",
-           errno.EPERM: "permission denied"}.get(e.errno, e.strerror or str(e) or type(e).__name__)
+           errno.EPERM: "permission denied", errno.EEXIST: "a file is there where a folder is needed",
+           errno.ENOTDIR: "a file on its path is not a folder"}.get(e.errno, e.strerror or str(e) or type(e).__name__)
     return WriteError(f"cannot write {path}: {why}; nothing was written there. "
                       "Free some space or pick a writable folder (--out), then run again")
 
@@ -316,6 +317,30 @@ def exclusive_lock(path: str | os.PathLike, busy: str) -> Iterator[None]:
         yield
     finally:
         handle.close()  # releases the lock
+
+
+@contextlib.contextmanager
+def directory_lock(directory: str | os.PathLike, on_wait: Callable[[], None] | None = None) -> Iterator[None]:
+    """Hold an exclusive advisory lock (``flock``) on the folder ``directory`` itself for the
+    block, waiting for another holder to let go (``on_wait`` is called once first, if it must
+    wait); released when the block ends or the process dies. Locking the folder rather than
+    a file in it leaves nothing behind in a folder whose files are all published."""
+    import fcntl
+
+    directory = Path(directory)
+    with _as_write_error(directory):
+        directory.mkdir(parents=True, exist_ok=True)
+        fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if on_wait is not None:
+                on_wait()
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def clean_interrupted_writes(directory: str | os.PathLike, names: Iterable[str] | None = None) -> None:

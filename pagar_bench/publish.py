@@ -35,6 +35,10 @@ Decisions:
   seed but not the budget, so two suites that run one task at two budgets (DoorKey-6x6 at
   300k frames in ``minigrid-small``, 600k in ``minigrid``) would otherwise claim the same
   file. A sweep's results folder stays flat: one sweep is one budget per task.
+- **One writer at a time.** ``publish`` and ``submit`` hold an exclusive ``flock`` on the
+  output folder itself (nothing is left in it) and wait for another holder: a publish by
+  hand beside a sweep that publishes each run as it lands cannot interleave its files with
+  the sweep's, so every file on the page comes from the same records.
 - **Files from an earlier publish that are no longer produced** (a board that has gone)
   are removed: ``leaderboard.json`` lists what was generated.
 """
@@ -52,7 +56,7 @@ from typing import Any, Iterable, Mapping, NamedTuple, Sequence
 
 from pagar_bench import stats
 from pagar_bench.errors import PagarBenchError
-from pagar_bench.files import atomic_file, load_json_limited, write_json_atomic
+from pagar_bench.files import atomic_file, directory_lock, load_json_limited, write_json_atomic
 from pagar_bench.protocol import record_placement, record_suite
 from pagar_bench.records import (MAX_RECORD_DEPTH, SCHEMA_FILE, InvalidRunError, load_runs, record_cell_name,
                                  validate_run)
@@ -214,8 +218,9 @@ def submit(path: str | os.PathLike, into: str | os.PathLike = "leaderboards") ->
         encoded = json.dumps(r).encode()
         if len(encoded) > (1 << 20):
             raise InvalidRunError(f"{path}: run {i}: {len(encoded):,} bytes, more than the 1 MiB a record may have")
-    file_by_suite(Path(into) / "runs")
-    added, present = add_records(records, into)
+    with output_lock(into):
+        file_by_suite(Path(into) / "runs")
+        added, present = add_records(records, into)
     return Submitted(added, present, {record_cell_name(r): record_placement(r) for r in records})
 
 
@@ -750,10 +755,20 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboards",
     """Copy the valid records of ``results`` into ``out/runs/<suite>`` and regenerate ``out`` from
     ``out/runs`` (see the module doc). Returns the ``leaderboard.json`` data."""
     stats.check_reps(reps)  # before anything is copied
-    out = Path(out)
     source = runs_folder(results)
+    with output_lock(out, warn):
+        return _publish(source, Path(out), reps=reps, seed=seed, warn=warn or (lambda message: None))
+
+
+def output_lock(out: str | os.PathLike, warn: Any = None) -> Any:
+    """The lock :func:`publish` and :func:`submit` hold on ``out`` (see the module doc);
+    ``warn`` hears once that it waits for another holder."""
+    return directory_lock(out, None if warn is None else lambda: warn(
+        f"waiting for another publish or submit into {out} to finish"))
+
+
+def _publish(source: Path, out: Path, *, reps: int | None, seed: int, warn: Any) -> dict[str, Any]:
     target_runs = out / "runs"
-    warn = warn or (lambda message: None)
     file_by_suite(target_runs, warn)
     found, problems = load_records_with_paths(source)
     records = [r for r, _ in found]

@@ -325,3 +325,32 @@ def test_the_index_names_the_records_made_from_uncommitted_code():
     assert "1 were made from a checkout with uncommitted edits" in text
     assert text.endswith(": runs/minigrid-small/DoorKey-6x6-v0__gail__10demos__seed1.")  # as filed in runs/<suite>/
     assert text in index_markdown([], 2, provenance=text) and "uncommitted" not in index_markdown([], 2)
+
+
+
+@pytest.mark.parametrize("writer", ["publish", "submit"])
+def test_a_writer_waits_for_another_publish_into_the_same_folder(tmp_path, writer):
+    import threading
+
+    from pagar_bench.publish import output_lock
+
+    out = tmp_path / "leaderboards"
+    results = _results(tmp_path / "sweep", _grid(seeds=[0]))
+    sub = tmp_path / "submission.json"
+    sub.write_text(json.dumps(_grid(algos=("my-method",), seeds=[0])))
+    heard, done = [], []
+    work = {"publish": lambda: done.append(publish(results, out, reps=REPS, warn=heard.append)),
+            "submit": lambda: done.append(submit(sub, out))}[writer]
+    with output_lock(out):  # as a sweep's publish would hold it
+        thread = threading.Thread(target=work, daemon=True)
+        thread.start()
+        thread.join(timeout=2.0)
+        assert thread.is_alive() and not done  # waiting
+        assert not (out / "runs").exists()  # nothing written while the other holds the folder
+        assert heard == ([f"waiting for another publish or submit into {out} to finish"] if writer == "publish" else [])
+    thread.join(timeout=120)
+    assert not thread.is_alive() and len(done) == 1
+    if writer == "publish":
+        assert done[0]["runs"] == 4 and (out / "leaderboard.json").is_file()
+    else:
+        assert len(done[0].added) == 2 and not (out / "leaderboard.json").exists()
