@@ -7,7 +7,7 @@
 #   bash scripts/resume_background.sh                 # then: tail -f runs/experts/*.log runs/leaderboard_minigrid.log
 #
 # A job already running is left alone. Stop them with
-#   pkill -f "train_locomotion (train|resume)"; pkill -f leaderboard_minigrid.sh; pkill -f "pagar-bench sweep"
+#   pkill -f "train_locomotion (train|resume)"; bash scripts/leaderboard_background.sh --stop
 # and commit carry/ (its checkpoints) and leaderboards/ (the records that landed) before a session ends.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
