@@ -16,6 +16,7 @@ import argparse
 import ast
 import importlib
 import importlib.util
+import inspect
 import re
 import tomllib
 from pathlib import Path
@@ -209,7 +210,11 @@ def _attribute(obj, name: str):
     if hasattr(obj, "__path__") and importlib.util.find_spec(f"{obj.__name__}.{name}") is not None:
         return importlib.import_module(f"{obj.__name__}.{name}")
     if hasattr(obj, name):
-        return getattr(obj, name)
+        found = getattr(obj, name)
+        if (inspect.ismodule(obj) and (inspect.isclass(found) or inspect.isfunction(found))
+                and found.__module__ != obj.__name__ and name not in getattr(obj, "__all__", ())):
+            return _MISSING  # imported there, not defined or re-exported there: name the module that defines it
+        return found
     if isinstance(obj, type) and any(name in vars(k).get("__annotations__", {}) for k in obj.__mro__):
         return None
     return _MISSING
