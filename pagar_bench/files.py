@@ -56,8 +56,7 @@ class WriteError(PagarBenchError, OSError):
 def _write_error(path: Path, e: OSError) -> WriteError:
     why = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is exceeded",
            errno.EROFS: "the file system is read-only", errno.EACCES: "permission denied",
-           errno.EPERM: "permission denied", errno.EEXIST: "a file is there where a folder is needed",
-           errno.ENOTDIR: "a file on its path is not a folder"}.get(e.errno, e.strerror or str(e) or type(e).__name__)
+           errno.EPERM: "permission denied", errno.ENOTDIR: "a file on its path is not a folder"}.get(e.errno, e.strerror or str(e) or type(e).__name__)
     return WriteError(f"cannot write {path}: {why}; nothing was written there. "
                       "Free some space or pick a writable folder (--out), then run again")
 
@@ -328,16 +327,19 @@ def directory_lock(directory: str | os.PathLike, on_wait: Callable[[], None] | N
     import fcntl
 
     directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        raise _write_error(directory, OSError(errno.EEXIST, "a file is there where a folder is needed"))
     with _as_write_error(directory):
         directory.mkdir(parents=True, exist_ok=True)
         fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            if on_wait is not None:
-                on_wait()
-            fcntl.flock(fd, fcntl.LOCK_EX)
+        with _as_write_error(directory):  # ENOLCK, or a file system without flock
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                if on_wait is not None:
+                    on_wait()
+                fcntl.flock(fd, fcntl.LOCK_EX)
         yield
     finally:
         os.close(fd)  # releases the lock

@@ -354,3 +354,15 @@ def test_a_writer_waits_for_another_publish_into_the_same_folder(tmp_path, write
         assert done[0]["runs"] == 4 and (out / "leaderboard.json").is_file()
     else:
         assert len(done[0].added) == 2 and not (out / "leaderboard.json").exists()
+
+
+def test_publishing_into_a_file_says_so_and_writes_nothing(tmp_path):
+    from pagar_bench.files import WriteError
+
+    results = _results(tmp_path / "sweep", _grid(seeds=[0]))
+    (tmp_path / "lb").write_text("not a folder")
+    with pytest.raises(WriteError, match="cannot write .*lb: a file is there where a folder is needed"):
+        publish(results, tmp_path / "lb", reps=REPS)
+    with pytest.raises(WriteError, match="cannot write .*lb/sub: a file on its path is not a folder"):
+        publish(results, tmp_path / "lb" / "sub", reps=REPS)
+    assert (tmp_path / "lb").read_text() == "not a folder"
