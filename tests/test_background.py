@@ -17,8 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = "scripts/leaderboard_background.sh"
 STAND_IN = '#!/usr/bin/env bash\necho "stand-in started: $*"\nsleep 600 &\nwait\n'
 
-pytestmark = pytest.mark.skipif(shutil.which("setsid") is None or shutil.which("pgrep") is None,
-                                reason="needs setsid and pgrep (util-linux, procps)")
+pytestmark = pytest.mark.skipif(any(shutil.which(tool) is None for tool in ("setsid", "flock", "pgrep")),
+                                reason="needs setsid and flock (util-linux) and pgrep (procps)")
 
 
 def _group(group: int) -> list[str]:
@@ -55,13 +55,20 @@ def test_one_background_sweep_at_a_time_and_stop_ends_its_process_group_only(rep
                               timeout=120)
 
     pidfile = repo / "runs" / "leaderboard_minigrid.pid"
-    outside = subprocess.Popen(["sleep", "600"])  # a process on the machine that is not the sweep's
+    # a process group on the machine that is not the sweep's, its id left in the pid file as
+    # after a reboot or a crash (the kernel reuses pids): neither start nor stop may take it for the sweep
+    outside = subprocess.Popen(["sleep", "600"], start_new_session=True)
+    pidfile.parent.mkdir()
+    pidfile.write_text(f"{outside.pid}\n")
+    (repo / "runs" / "leaderboard_minigrid.lock").touch()
     group = None
     try:
+        assert "no leaderboard sweep is running" in script("--stop").stdout
         started = script("--workers", "3")
         assert started.returncode == 0, started.stderr
         assert f"running from {tmp_path / 'tree'}" in started.stdout
         group = int(pidfile.read_text())
+        assert group != outside.pid
         assert _wait(lambda: len(_group(group)) == 2)  # the stand-in and its child
         log = repo / "runs" / "leaderboard_minigrid.log"
         assert _wait(lambda: "stand-in started: --no-progress --workers 3" in log.read_text())
@@ -73,8 +80,22 @@ def test_one_background_sweep_at_a_time_and_stop_ends_its_process_group_only(rep
         assert stopped.returncode == 0 and f"stopped the leaderboard sweep (process group {group})" in stopped.stdout
         assert _group(group) == [] and not pidfile.exists()
         assert outside.poll() is None  # nothing else was touched
-        assert "no leaderboard sweep started by this script is running" in script("--stop").stdout
+        assert "no leaderboard sweep is running" in script("--stop").stdout
+
+        by_hand = subprocess.Popen(["bash", str(tmp_path / "tree" / "scripts" / "leaderboard_minigrid.sh")],
+                                   start_new_session=True, stdout=subprocess.DEVNULL)
+        try:  # a sweep of the worktree that this script did not start: named, neither doubled nor killed
+            assert _wait(lambda: len(_group(by_hand.pid)) == 2)
+            refused, not_stopped = script(), script("--stop")
+            assert refused.returncode == 2 and "started otherwise: stop it first" in refused.stderr
+            assert not_stopped.returncode == 1 and "that this script did not start" in not_stopped.stderr
+            assert by_hand.poll() is None
+        finally:
+            os.killpg(by_hand.pid, signal.SIGKILL)
+            by_hand.wait()
     finally:
+        if group is None and pidfile.exists() and pidfile.read_text().strip() != str(outside.pid):
+            group = int(pidfile.read_text())
         if group is not None and _group(group):
             os.killpg(group, signal.SIGKILL)
         outside.kill()
