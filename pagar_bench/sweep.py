@@ -427,11 +427,12 @@ def _duration(seconds: float) -> str:
 def _publish_now(root: Path, out: str, say: Callable[[str], None]) -> None:
     """Publish the sweep's finished runs into ``out`` now, so that a record is on the
     leaderboard (to be committed) as soon as it lands; a failure to publish is said, and the
-    sweep goes on (its records are safe in ``root/runs`` either way)."""
+    sweep goes on (its records are safe in ``root/runs`` either way). Publishing waits for a
+    publish or submit by hand into ``out`` to finish (their lock), and says so."""
     from pagar_bench.publish import publish
 
     try:
-        publish(root, out)
+        publish(root, out, warn=say)
     except (PagarBenchError, OSError, ValueError) as e:
         say(f"publish into {out} failed ({e}); the runs are in {root / 'runs'}")
 

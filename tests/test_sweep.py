@@ -411,6 +411,34 @@ def test_sanity_imports_a_presets_finished_runs_from_another_sweep_only_with_its
     assert f"not imported (damaged): {cells[0].name}" in capsys.readouterr().err
 
 
+def test_a_sweeps_publish_waits_for_a_publish_by_hand_and_says_so(tmp_path):
+    import subprocess
+    import sys
+
+    out, release = tmp_path / "leaderboards", tmp_path / "release"
+    holder = subprocess.Popen(  # a publish by hand into the same folder, holding it until told to let go
+        [sys.executable, "-c", "import sys, time; from pathlib import Path; from pagar_bench.publish import output_lock\n"
+         "with output_lock(sys.argv[1]):\n    print('held', flush=True)\n    t = time.monotonic()\n"
+         "    while not Path(sys.argv[2]).exists() and time.monotonic() - t < 120: time.sleep(0.02)",
+         str(out), str(release)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "held\n"
+        messages = []
+
+        def log(message):
+            messages.append(message)
+            if message.startswith("waiting for another publish"):
+                assert not (out / "runs").exists()  # nothing written while the other holds the folder
+                release.touch()
+
+        report = sweep(_config(tmp_path / "results", publish_to=str(out)), progress=False, log=log, job=fake_job)
+    finally:
+        release.touch()
+        holder.wait(timeout=60)
+    assert f"waiting for another publish or submit into {out} to finish" in messages
+    assert len(report.completed) == 4 and is_published(tmp_path / "results", out)
+
+
 def test_a_sweep_can_publish_each_run_as_it_lands(tmp_path):
     out = tmp_path / "leaderboards"
     messages = []
