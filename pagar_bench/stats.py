@@ -39,6 +39,12 @@ Decisions:
   ``get_interval_estimates``: with 5 runs a side the statistic takes few values, and 2000
   resamples put a CI end on either side of 0.5 depending on the seed (a DoorKey-6x6 verdict
   did). :func:`improvement_interval` draws rliable's resamples and computes them all at once.
+- **At equal protagonist frames, both sides are read at the same checkpoints**
+  (:func:`common_knots`: the baseline's, whose checkpoints are half as dense per protagonist
+  frame as PAGAR's). Read on its own, denser checkpoints, PAGAR's curve is measured where
+  the baseline's is a straight line between two evaluations; for a curve that rises early
+  and levels off, that alone made PAGAR look sooner (three published verdicts went from
+  "supported" to "inconclusive" when the comparison was put on common checkpoints).
 - **Boards do not share resamples**: each board's bootstraps are seeded from the seed and
   the board (suite, demonstrations), each task's interval from the task's name.
 - **Sample efficiency.** Curves are checkpointed at frames that differ by task (budgets
@@ -460,6 +466,22 @@ def _demo_sets(chosen: Mapping[str, Mapping[str, list[dict[str, Any]]]]) -> list
     return sorted({r["demos"].get("seed", 0) for side in chosen.values() for runs in side.values() for r in runs})
 
 
+def common_knots(runs: Sequence[dict[str, Any]], upto: float) -> np.ndarray:
+    """The protagonist frames at which every one of ``runs`` is read when they are compared
+    up to ``upto`` protagonist frames: the checkpoints (up to there, and ``upto`` itself) of
+    the run that has the fewest. Checkpoints are spaced in env frames, so PAGAR's protagonist
+    (half of them) is evaluated twice as often per protagonist frame as a baseline; read on
+    its own checkpoints, its curve would be measured where the baseline's is a straight line
+    between two evaluations, and a curve that rises early and levels off (most learning
+    curves) would favour PAGAR for being looked at more often. On common knots both sides
+    are interpolated across the same gaps (PAGAR's in-between evaluations are left out)."""
+    def own(r: dict[str, Any]) -> list[float]:
+        return [float(p["protagonist_frames"]) for p in r["curve"] if p["protagonist_frames"] <= upto]
+
+    coarsest = min((own(r) for r in runs), key=len)
+    return np.array(coarsest + ([float(upto)] if not coarsest or coarsest[-1] < upto else []))
+
+
 def _claim_scores(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str]
                   ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int], list[int], list[int]]:
     """For a claim over ``tasks`` (every one of which both algorithms have run): each
@@ -472,15 +494,17 @@ def _claim_scores(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, 
     # the paper's x-axis: protagonist frames. Both sides read off their learning curves at the
     # largest protagonist-frame count both reached (PAGAR's protagonist gets half the frames)
     x = {t: min(r["curve"][-1]["protagonist_frames"] for a in pair for r in chosen[a][t]) for t in tasks}
+    knots = {t: common_knots([r for a in pair for r in chosen[a][t]], x[t]) for t in tasks}
 
-    def protagonist_curve(r: dict[str, Any], at: np.ndarray) -> np.ndarray:
-        return np.interp(at, [p["protagonist_frames"] for p in r["curve"]], [p["success_rate"] for p in r["curve"]])
+    def protagonist_curve(r: dict[str, Any], t: str, at: np.ndarray) -> np.ndarray:
+        own = np.interp(knots[t], [p["protagonist_frames"] for p in r["curve"]], [p["success_rate"] for p in r["curve"]])
+        return np.interp(at, knots[t], own)
 
     score: dict[str, Callable[[dict[str, Any], str], float]] = {
         "final": lambda r, t: r["final"]["success_rate"],
         "area": lambda r, t: float(np.mean(curve_at_fractions(r))),
-        "matched": lambda r, t: float(protagonist_curve(r, np.array([x[t]]))[0]),
-        "matched_area": lambda r, t: float(np.mean(protagonist_curve(r, np.asarray(CURVE_FRACTIONS) * x[t]))),
+        "matched": lambda r, t: float(protagonist_curve(r, t, np.array([x[t]]))[0]),
+        "matched_area": lambda r, t: float(np.mean(protagonist_curve(r, t, np.asarray(CURVE_FRACTIONS) * x[t]))),
     }
     matrices = {k: tuple(np.array([[f(r, t) for r in chosen[a][t]] for t in tasks], dtype=float).T for a in pair)
                 for k, f in score.items()}
@@ -949,7 +973,10 @@ CLAIMS_EXPLAINED = (
     "sides' learning-curve success (30 held-out episodes a checkpoint, 100 at the last; interpolated; the last is drawn apart from the "
     "final success, on the same held-out seeds with the policy's actions sampled anew, so the two can differ) at the most "
     "protagonist frames both reached, i.e. the baseline halfway through its run, and its area up to there (the mean "
-    "at 0%, 10%, ..., 100% of those frames). One row per task of the claim (each of the paper's "
+    "at 0%, 10%, ..., 100% of those frames), both sides read at the same checkpoints, the baseline's: checkpoints "
+    "are spaced in env frames, so PAGAR's protagonist is evaluated twice as often per protagonist frame, and its "
+    "in-between evaluations are left out, so that neither curve is a straight line where the other was measured "
+    "(a curve that rises early would otherwise favour the side looked at more often). One row per task of the claim (each of the paper's "
     "plots is one instance of it) and, once every task has runs, one over all of them. Supported: the CI lies above "
     "0.5; contradicted: below; tied: exactly 0.5 at the point and both ends (as when every run of both sides has "
     "the same score, all at 1.00 say: the reading cannot tell the two apart); "
@@ -1065,6 +1092,11 @@ def _covers_claim(row: Mapping[str, Any]) -> bool:
         and row.get("matched_area") is not None
 
 
+#: a contrast's verdict (of P with 1 demonstration minus P with 10) in the summary's words
+CONTRAST_WORDS = {"supported": "wider with fewer demonstrations", "contradicted": "narrower with fewer demonstrations",
+                  "tied": "the same with both", "inconclusive": "inconclusive"}
+
+
 def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
     """The bottom line of the claim tables of ``boards``: the paper's reading (the area at
     equal protagonist frames) over all of each claim's tasks, and, where the boards have it,
@@ -1072,6 +1104,9 @@ def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
     env frames (the area over the whole budget); empty before any such row."""
     def said(c: Mapping[str, Any], null: float, reading: str) -> str:  # the row's own words; older rows: the stored P
         words = c.get("verdicts", {}).get(reading) or verdict(c[reading], null)
+        if null == 0.0:  # a contrast: of the gap's width, not of who is ahead ("tied" would read as the latter)
+            words = CONTRAST_WORDS[words]
+            return f"the gap of {c['candidate']} over {c['baseline']} {words} {fmt_interval(c[reading])}"
         return f"{c['candidate']} > {c['baseline']} {words} {fmt_interval(c[reading])}"
 
     parts, contrasts, env_frames = [], [], []
@@ -1090,7 +1125,8 @@ def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
         return ""
     return ("In short, on the paper's reading (the area under the success curve at equal protagonist frames, over "
             "all of the claim's tasks; P(candidate > baseline) [95% CI]): " + "; ".join(parts + contrasts) +
-            (". At equal env frames (the area over the whole budget, PAGAR's two policies counted): "
+            (". At equal env frames (the area over the whole budget, PAGAR's two policies counted; not the paper's "
+             "axis: PAGAR's protagonist has had half its baseline's interactions there): "
              + "; ".join(env_frames) if env_frames else "") +
             ". The tables below give every reading and each task on its own.")
 

@@ -308,7 +308,8 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
     assert "pagar-vail > vail" not in short  # not run: no verdict to give
     # then the same pairs at equal env frames: the area over the whole budget
     assert short.index("at equal protagonist frames") < short.index("At equal env frames (the area over the whole "
-                                                                     "budget, PAGAR's two policies counted): ")
+                                                                     "budget, PAGAR's two policies counted; not the "
+                                                                     "paper's axis")
     assert f"pagar-gail > gail supported {stats.fmt_interval(c['area'])}" in short.split("At equal env frames")[1]
     # every synthetic run learns from demonstration set 0: the intervals do not cover that draw
     assert all(r["demo_sets"] == [0] for r in claim_rows if r["final"] is not None)
@@ -356,18 +357,31 @@ def test_a_claims_caveat_is_stored_with_its_rows_and_printed_once_under_the_clai
     assert stats.claim_caveats(bare) == [] and "IQ-Learn rows" not in stats.claims_markdown([{"demos": 1, "claims": bare}])
 
 
-def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_reached():
-    """Both sides reach success 1.0 halfway through their runs, so they tie at an equal
-    budget (final and area) and at the protagonist frames both reached; PAGAR's protagonist
-    got there on half the frames, which only the area at equal protagonist frames sees."""
+def _same_curve_records(successes):
+    """PAGAR-GAIL and GAIL on DoorKey-6x6 (600k frames), 5 seeds each, with one learning curve
+    over env frames: ``successes`` at evenly spaced checkpoints, the last the final success.
+    PAGAR's protagonist has half of each checkpoint's frames."""
     records = []
     for algo, share in (("pagar-gail", 0.5), ("gail", 1.0)):
         for seed in range(5):
-            r = make_record("PAGAR/DoorKey-6x6-v0", algo, seed, frames=600_000, success=1.0, protagonist_share=share)
-            r["curve"][1]["success_rate"] = 1.0
+            r = make_record("PAGAR/DoorKey-6x6-v0", algo, seed, frames=600_000, success=successes[-1],
+                            protagonist_share=share)
+            point = r["curve"][-1]
+            frames = [round(600_000 * i / (len(successes) - 1)) for i in range(len(successes))]
+            r["curve"] = [{**point, "frames": f, "protagonist_frames": int(f * share), "success_rate": v, "mean_return": v}
+                          for f, v in zip(frames, successes)]
             records.append(r)
     (board,) = stats.analyse(records, reps=REPS)
     (row, _unrun) = [c for c in board["claims"] if (c["candidate"], c["baseline"]) == ("pagar-gail", "gail")]
+    return board, row
+
+
+def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_reached():
+    """Both sides reach success 1.0 halfway through their runs (checkpoints every quarter), so
+    they tie at an equal budget (final and area) and at the protagonist frames both reached;
+    PAGAR's protagonist got there on half the frames, which only the area at equal
+    protagonist frames sees."""
+    board, row = _same_curve_records([0.0, 0.0, 1.0, 1.0, 1.0])
     assert row["on"] == ["DoorKey-6x6-v0"] and row["matched_protagonist_frames"] == [300_000]
     assert [row[k][0] for k in ("final", "area", "matched", "matched_area")] == [0.5, 0.5, 0.5, 1.0]
     # every run at 1.00 on the first three readings: tied, every resample exactly 0.5
@@ -380,6 +394,22 @@ def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_re
     assert [(r[1], r[3], r[4]) for r in stats.per_task_rows(board)] == [("gail", "600,000", "600,000"),
                                                                        ("pagar-gail", "600,000", "300,000")]
     assert curves["gail"]["runs"] == 5 and curves["gail"]["iqm"][5:] == [1.0] * 6 and curves["gail"]["iqm"][0] == 0
+
+
+def test_at_equal_protagonist_frames_both_sides_are_read_at_the_same_checkpoints():
+    """Checkpoints are spaced in env frames, so PAGAR's protagonist is evaluated twice as
+    often per protagonist frame. Here both reach 1.0 at the first checkpoint after 0: PAGAR's
+    at 150k protagonist frames, the baseline's at 300k, and the baseline was not evaluated in
+    between. Read on its own checkpoints PAGAR would be 'sooner' for having been looked at
+    where the baseline's curve is a straight line; on the baseline's checkpoints they tie."""
+    _board, row = _same_curve_records([0.0, 1.0, 1.0])
+    assert row["matched_protagonist_frames"] == [300_000]
+    assert row["matched_area"] == [0.5, 0.5, 0.5] and row["verdicts"]["matched_area"] == "tied"
+    runs = [{"curve": [{"protagonist_frames": f} for f in frames]}
+            for frames in ([0, 75, 150, 225, 300], [0, 150, 300, 450, 600], [0, 100, 200, 300])]
+    assert stats.common_knots(runs[:2], 300).tolist() == [0, 150, 300]  # the coarser run's, up to there
+    assert stats.common_knots(runs[:2], 200).tolist() == [0, 150, 200]  # and the end itself
+    assert stats.common_knots(runs, 300).tolist() == [0, 150, 300]
 
 
 def _contrast_records(success_by_demos):
@@ -606,8 +636,17 @@ def test_the_in_short_line_uses_each_rows_own_verdict_and_the_boards_title():
              "claims": [row]}
     short = stats.claims_in_short([board])
     assert "with 10 demonstrations of S9N1, pagar-gail > gail supported 0.70 [0.50, 0.90]" in short
-    assert ("At equal env frames (the area over the whole budget, PAGAR's two policies counted): with 10 "
+    assert ("At equal env frames (the area over the whole budget, PAGAR's two policies counted; not the paper's "
+            "axis: PAGAR's protagonist has had half its baseline's interactions there): with 10 "
             "demonstrations of S9N1, pagar-gail > gail contradicted 0.20 [0.00, 0.40]") in short
+    # the contrast of demonstration counts speaks of the gap's width, not of who is ahead
+    gap = {**row, "candidate": "pagar-gail", "baseline": "iq-learn", "demos": [1, 10], "runs": [[5, 5], [5, 5]],
+           "matched_area": [0.0, 0.0, 0.0], "verdicts": {"matched_area": "tied"}}
+    wider = {**gap, "baseline": "gail", "matched_area": [0.3, 0.1, 0.5], "verdicts": {"matched_area": "supported"}}
+    short = stats.claims_in_short([{**board, "demos": 1, "demo_contrast": [gap, wider]}])
+    assert ("the gap wider with 1 demonstration than with 10 (P with 1 minus P with 10), the gap of pagar-gail over "
+            "iq-learn the same with both 0.00 [0.00, 0.00], the gap of pagar-gail over gail wider with fewer "
+            "demonstrations 0.30 [0.10, 0.50]") in short
     older = {**row}
     older.pop("verdicts")  # a leaderboard.json from before the words were stored: judged from the stored P
     assert "gail inconclusive 0.70" in stats.claims_in_short([{**board, "claims": [older]}])
