@@ -924,7 +924,8 @@ def leaderboard_rows(board: dict[str, Any]) -> list[list[str]]:
     """The leaderboard's cells as (unescaped) text, one list per ranked algorithm."""
     rows = []
     for e, digits in zip(board["entries"], _rank_digits(board["entries"])):
-        left = f" ({e['left_out']} more left out)" if e["left_out"] else ""
+        left = (f" (+{e['left_out']} run{'s' if e['left_out'] > 1 else ''} of other seeds on some tasks, in the "
+                "per-task table; left out here so every task counts the same seeds)") if e["left_out"] else ""
         rows.append([f"{e['rank']}=" if e.get("tied") else str(e["rank"]), e["algo"],
                      f"{e['acceptable']}/{e['runs']} = {e['acceptance'][0]:.2f} "
                      f"[{e['acceptance'][1]:.2f}, {e['acceptance'][2]:.2f}]",
