@@ -599,7 +599,9 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
     """The suite's published claims against these runs (``by_algo``: algorithm -> task ->
     runs), each over the tasks the claim is about and nothing else: one row per claimed
     task (each of the paper's plots is one instance of the claim) and, once every claimed
-    task has runs, one row over all of them. "Higher return sooner" is read four ways:
+    task has runs, one row over all of them; then one row for each of the claim's ``also_on``
+    tasks (the suite's additions, marked ``outside_claim``, in no row over all tasks and no
+    summary). "Higher return sooner" is read four ways:
     P(candidate > baseline) on the final success rate and on the area under the success
     curve (its mean over the curve checkpoints, which rewards getting there first), both at
     an equal budget of env frames and at equal protagonist frames (the paper's x-axis: the
@@ -623,6 +625,8 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
         if not ran:  # an algorithm with no run at all is named alone
             missing = [a for a in pair if not any(by_algo.get(a, {}).get(t) for t in claim.tasks)] or missing
         out += [_claim_row(claim, by_algo, tasks, reps=reps, seed=seed) for tasks in _claim_rows(claim, ran)]
+        out += [{**_claim_row(claim, by_algo, [t], reps=reps, seed=seed), "outside_claim": True}
+                for t in claim.also_on if all(by_algo.get(a, {}).get(t) for a in pair)]
         if unrun:  # the claim's tasks without runs of both sides: said, not silently dropped
             out.append({**_claim_head(claim), "on": [], "final": None, "area": None, "runs": None,
                         "verdict": "not run yet", "missing": missing})
@@ -978,7 +982,9 @@ CLAIMS_EXPLAINED = (
     "are spaced in env frames, so PAGAR's protagonist is evaluated twice as often per protagonist frame, and its "
     "in-between evaluations are left out, so that neither curve is a straight line where the other was measured "
     "(a curve that rises early would otherwise favour the side looked at more often). One row per task of the claim (each of the paper's "
-    "plots is one instance of it) and, once every task has runs, one over all of them. Supported: the CI lies above "
+    "plots is one instance of it) and, once every task has runs, one over all of them; a task of the suite that the "
+    "claim is not about gets a row of its own, marked \"not part of the claim\", and is in no row over all tasks and "
+    "in no summary. Supported: the CI lies above "
     "0.5; contradicted: below; tied: exactly 0.5 at the point and both ends (as when every run of both sides has "
     "the same score, all at 1.00 say: the reading cannot tell the two apart); "
     f"inconclusive: the CI holds 0.5 otherwise, an end at 0.5 included. No verdict before {MIN_CLAIM_RUNS} runs per task on each side. The comparisons are not corrected for "
@@ -995,7 +1001,8 @@ def claim_rows(boards: Sequence[dict[str, Any]]) -> list[list[str]]:
                 rows.append([str(board["demos"]), pair, "-", "-", "-", "-", "-", "-",
                              f"not run yet ({', '.join(c['missing'])})"])
             else:
-                rows.append([str(board["demos"]), pair, ", ".join(c["on"]), f"{c['runs'][0]} vs {c['runs'][1]}",
+                on = ", ".join(c["on"]) + (" (not part of the claim)" if c.get("outside_claim") else "")
+                rows.append([str(board["demos"]), pair, on, f"{c['runs'][0]} vs {c['runs'][1]}",
                              fmt_interval(c["final"]), fmt_interval(c["area"]), fmt_interval(c.get("matched")),
                              fmt_interval(c.get("matched_area")), c["verdict"]])
     return rows
@@ -1090,7 +1097,7 @@ def _covers_claim(row: Mapping[str, Any]) -> bool:
     runs = row.get("runs")
     flat = [n for side in runs for n in (side if isinstance(side, list) else [side])] if runs else []
     return bool(flat) and min(flat) >= MIN_CLAIM_RUNS and len(row.get("on") or []) == len(row["tasks"]) \
-        and row.get("matched_area") is not None
+        and row.get("matched_area") is not None and not row.get("outside_claim")
 
 
 #: a contrast's verdict (of P with 1 demonstration minus P with 10) in the summary's words

@@ -37,6 +37,9 @@ class Claim:
     tasks: tuple[str, ...]  # the tasks the claim is about: checked on these alone
     source: str = "Zhou & Li (NeurIPS 2024)"
     caveat: str = ""  # what a reader of this pair's verdicts should know, printed under the claim
+    # tasks of the suite outside the claim, checked the same way, one row each, marked as not the
+    # claim's (never in its row over all tasks or its summary): a suite's addition is shown, not hidden
+    also_on: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -101,13 +104,13 @@ IQ_LEARN_CAVEAT = (
     "tasks at these budgets too: a verdict here is about PAGAR against our IQ-Learn.")
 
 
-def _paper_claims(where: str, tasks: tuple[str, ...]) -> tuple[Claim, ...]:
+def _paper_claims(where: str, tasks: tuple[str, ...], also_on: tuple[str, ...] = ()) -> tuple[Claim, ...]:
     """The paper's MiniGrid claim, one pair at a time: PAGAR on GAIL's and on VAIL's loss
     reaches a higher return sooner than its base method and than IQ-Learn, the gap being
     widest with one demonstration (Zhou & Li 2024, Figure 2 and the transfer figure)."""
     return tuple(Claim(cand, base, f"PAGAR-GAIL and PAGAR-VAIL reach a higher return sooner than GAIL, VAIL and "
                                    f"IQ-Learn {where}", tasks,
-                       caveat=IQ_LEARN_CAVEAT if base == "iq-learn" else "")
+                       caveat=IQ_LEARN_CAVEAT if base == "iq-learn" else "", also_on=also_on)
                  for cand, base in (("pagar-gail", "gail"), ("pagar-vail", "vail"),
                                     ("pagar-gail", "iq-learn"), ("pagar-vail", "iq-learn")))
 
@@ -138,7 +141,8 @@ SUITES: dict[str, Suite] = {
             eval_episodes=30, final_eval_episodes=100,
             claims=_paper_claims("on S9N2 and S9N3 learned from SimpleCrossingS9N1's demonstrations (the paper's "
                                  "transfer plots; FourRooms is our addition and not part of the claim)",
-                                 ("PAGAR/SimpleCrossingS9N2-v0", "PAGAR/SimpleCrossingS9N3-v0")),
+                                 ("PAGAR/SimpleCrossingS9N2-v0", "PAGAR/SimpleCrossingS9N3-v0"),
+                                 also_on=("PAGAR/FourRooms-v0",)),
             description="transfer: 10 demonstrations of SimpleCrossingS9N1, learned from and judged on S9N2, S9N3 "
                         "and FourRooms (1M, 2M and 2M protagonist frames for PAGAR). S9N2 and S9N3 at their budgets "
                         "are the paper's transfer plots; FourRooms, which the authors' plot script "

@@ -494,6 +494,28 @@ def test_a_claim_is_checked_on_its_own_tasks_only():
 
     transfer = SUITES["minigrid-transfer"].claims[0]
     assert transfer.tasks == ("PAGAR/SimpleCrossingS9N2-v0", "PAGAR/SimpleCrossingS9N3-v0")  # not FourRooms
+    assert transfer.also_on == ("PAGAR/FourRooms-v0",)
+
+
+def test_a_task_outside_the_claim_gets_its_own_marked_row_and_no_part_in_the_verdict_over_all():
+    """The transfer suite's FourRooms, which the paper does not plot: PAGAR behind there and
+    ahead on the claim's tasks. Its row is shown, marked, and the row over all tasks and the
+    summary are the claim's tasks' alone."""
+    tasks = ("PAGAR/SimpleCrossingS9N2-v0", "PAGAR/SimpleCrossingS9N3-v0", "PAGAR/FourRooms-v0")
+    by_algo = {a: {t: [make_record(t, a, s, frames=600_000, episodes=20,
+                                   success=(0.2 if t.endswith("FourRooms-v0") else 0.9) if a == "pagar-gail" else 0.5,
+                                   protagonist_share=0.5 if a == "pagar-gail" else 1.0) for s in range(5)]
+                   for t in tasks} for a in ("pagar-gail", "gail")}
+    rows = [r for r in stats.check_claims("minigrid-transfer", by_algo, reps=REPS, seed=0) if r["baseline"] == "gail"]
+    assert [(r["on"], r.get("outside_claim", False)) for r in rows] == [
+        (["SimpleCrossingS9N2-v0"], False), (["SimpleCrossingS9N3-v0"], False),
+        (["SimpleCrossingS9N2-v0", "SimpleCrossingS9N3-v0"], False), (["FourRooms-v0"], True)]
+    assert rows[2]["final"][0] == 1.0 and rows[3]["final"][0] == 0.0  # ahead on the claim's, behind outside
+    shown = stats.claim_rows([{"demos": 10, "claims": rows}])
+    assert shown[3][2] == "FourRooms-v0 (not part of the claim)" and shown[2][2] == "SimpleCrossingS9N2-v0, SimpleCrossingS9N3-v0"
+    short = stats.claims_in_short([{"suite": "minigrid-transfer", "demos": 10, "claims": rows}])
+    assert short.count("pagar-gail > gail") == 2  # the row over the claim's tasks, at both frame counts
+    assert f"pagar-gail > gail supported {stats.fmt_interval(rows[2]['matched_area'])}" in short
 
 
 @pytest.mark.parametrize("margin", [stats._DRAW_MARGIN, 0.01])  # 0.01: words run out, more are drawn
