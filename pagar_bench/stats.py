@@ -928,14 +928,14 @@ def leaderboard_rows(board: dict[str, Any]) -> list[list[str]]:
     """The leaderboard's cells as (unescaped) text, one list per ranked algorithm."""
     rows = []
     for e, digits in zip(board["entries"], _rank_digits(board["entries"])):
-        left = (f" (+{e['left_out']} run{'s' if e['left_out'] > 1 else ''} of other seeds on some tasks, in the "
-                "per-task table; left out here so every task counts the same seeds)") if e["left_out"] else ""
+        # runs of seeds that not every task has: counted in the per-task table, not in the ranking
+        left = f"; +{e['left_out']} on some tasks, in the per-task table only" if e["left_out"] else ""
         rows.append([f"{e['rank']}=" if e.get("tied") else str(e["rank"]), e["algo"],
                      f"{e['acceptable']}/{e['runs']} = {e['acceptance'][0]:.2f} "
                      f"[{e['acceptance'][1]:.2f}, {e['acceptance'][2]:.2f}]",
                      fmt_interval(e["iqm"], digits), fmt_interval(e["mean"], digits), fmt_interval(e["optimality_gap"]),
                      fmt_interval(e["normalised_iqm"]), fmt_frames(e["frames"]), fmt_frames(e["protagonist_frames"]),
-                     f"{e['seeds']} ({e['runs_per_task']} per task){left}"])
+                     f"{e['seeds']} ({e['runs_per_task']} per task{left})"])
     return rows
 
 

@@ -143,8 +143,9 @@ SUITES: dict[str, Suite] = {
                                  "transfer plots; FourRooms is our addition and not part of the claim)",
                                  ("PAGAR/SimpleCrossingS9N2-v0", "PAGAR/SimpleCrossingS9N3-v0"),
                                  also_on=("PAGAR/FourRooms-v0",)),
-            description="transfer: 10 demonstrations of SimpleCrossingS9N1, learned from and judged on S9N2, S9N3 "
-                        "and FourRooms (1M, 2M and 2M protagonist frames for PAGAR). S9N2 and S9N3 at their budgets "
+            description="transfer: each learner trains on S9N2, S9N3 or FourRooms from 10 demonstrations of "
+                        "SimpleCrossingS9N1 and is judged on the task it trained on (1M, 2M and 2M protagonist frames "
+                        "for PAGAR). S9N2 and S9N3 at their budgets "
                         "are the paper's transfer plots; FourRooms, which the authors' plot script "
                         "(minigrid/plots/draw.py of github.com/zwc662/PAGAR) does not draw, is our addition, at "
                         "S9N3's budget",

@@ -151,9 +151,7 @@ def test_uneven_seed_counts_use_the_lowest_seeds_on_every_task_and_say_how_many_
                                                    and r["task"] == "PAGAR/DoorKey-6x6-v0")]
     gail = next(e for e in stats.analyse(records, reps=REPS)[0]["entries"] if e["algo"] == "gail")
     assert (gail["runs_per_task"], gail["runs"], gail["left_out"], gail["seeds"]) == (3, 6, 1, "0-2")
-    assert stats.leaderboard_rows({"entries": [gail]})[0][-1] == (
-        "0-2 (3 per task) (+1 run of other seeds on some tasks, in the per-task table; left out here so every task "
-        "counts the same seeds)")
+    assert stats.leaderboard_rows({"entries": [gail]})[0][-1] == "0-2 (3 per task; +1 on some tasks, in the per-task table only)"
     # the per-task table counts every run of a task, the one the ranking leaves out included
     board = stats.analyse(records, reps=REPS)[0]
     per_task = {(r["task"], r["algo"]): r for r in board["per_task"]}
