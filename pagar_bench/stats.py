@@ -929,7 +929,7 @@ def leaderboard_rows(board: dict[str, Any]) -> list[list[str]]:
     rows = []
     for e, digits in zip(board["entries"], _rank_digits(board["entries"])):
         # runs of seeds that not every task has: counted in the per-task table, not in the ranking
-        left = f"; +{e['left_out']} on some tasks, in the per-task table only" if e["left_out"] else ""
+        left = f"; +{e['left_out']} on some tasks, not in this ranking" if e["left_out"] else ""
         rows.append([f"{e['rank']}=" if e.get("tied") else str(e["rank"]), e["algo"],
                      f"{e['acceptable']}/{e['runs']} = {e['acceptance'][0]:.2f} "
                      f"[{e['acceptance'][1]:.2f}, {e['acceptance'][2]:.2f}]",
@@ -977,7 +977,8 @@ CLAIMS_EXPLAINED = (
     "episodes' return, smoothed over 30 updates, where ours is held-out success): both "
     "sides' learning-curve success (30 held-out episodes a checkpoint, 100 at the last; interpolated; the last is drawn apart from the "
     "final success, on the same held-out seeds with the policy's actions sampled anew, so the two can differ) at the most "
-    "protagonist frames both reached, i.e. the baseline halfway through its run, and its area up to there (the mean "
+    "protagonist frames both reached, i.e. the baseline halfway through its run (a checkpoint of 30 episodes there, "
+    "where PAGAR's is its last, of 100: the baseline's point is the noisier), and its area up to there (the mean "
     "at 0%, 10%, ..., 100% of those frames), both sides read at the same checkpoints, the baseline's: checkpoints "
     "are spaced in env frames, so PAGAR's protagonist is evaluated twice as often per protagonist frame, and its "
     "in-between evaluations are left out, so that neither curve is a straight line where the other was measured "
@@ -1100,9 +1101,10 @@ def _covers_claim(row: Mapping[str, Any]) -> bool:
         and row.get("matched_area") is not None and not row.get("outside_claim")
 
 
-#: a contrast's verdict (of P with 1 demonstration minus P with 10) in the summary's words
-CONTRAST_WORDS = {"supported": "wider with fewer demonstrations", "contradicted": "narrower with fewer demonstrations",
-                  "tied": "the same with both", "inconclusive": "inconclusive"}
+#: a contrast's verdict (of P with 1 demonstration minus P with 10) in the summary's words: of
+#: where P is higher, not of who is ahead ("tied" would read as the latter)
+CONTRAST_WORDS = {"supported": "P higher with fewer demonstrations", "contradicted": "P lower with fewer demonstrations",
+                  "tied": "P the same with both", "inconclusive": "inconclusive"}
 
 
 def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
@@ -1112,23 +1114,29 @@ def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
     env frames (the area over the whole budget); empty before any such row."""
     def said(c: Mapping[str, Any], null: float, reading: str) -> str:  # the row's own words; older rows: the stored P
         words = c.get("verdicts", {}).get(reading) or verdict(c[reading], null)
-        if null == 0.0:  # a contrast: of the gap's width, not of who is ahead ("tied" would read as the latter)
-            words = CONTRAST_WORDS[words]
-            return f"the gap of {c['candidate']} over {c['baseline']} {words} {fmt_interval(c[reading])}"
+        if null == 0.0:
+            return f"for {c['candidate']} > {c['baseline']} {CONTRAST_WORDS[words]} {fmt_interval(c[reading])}"
         return f"{c['candidate']} > {c['baseline']} {words} {fmt_interval(c[reading])}"
 
-    parts, contrasts, env_frames = [], [], []
+    parts, contrasts, env_frames, outside = [], [], [], []
     for board in boards:
         rows = [c for c in board.get("claims", []) if _covers_claim(c)]
+        label = board.get("title", "").removeprefix(f"{board.get('suite')}, ") or _count(board.get("demos", 0))
         if rows:
-            label = board.get("title", "").removeprefix(f"{board.get('suite')}, ") or _count(board["demos"])
             parts.append(f"with {label}, " + ", ".join(said(c, 0.5, "matched_area") for c in rows))
             env_frames.append(f"with {label}, " + ", ".join(said(c, 0.5, "area") for c in rows))
         gaps = [c for c in board.get("demo_contrast", []) if _covers_claim(c)]
         if gaps:
             few, many = gaps[0]["demos"]
-            contrasts.append(f"the gap wider with {_count(few)} than with {many} (P with {few} minus P with {many}), "
+            contrasts.append(f"P higher with {_count(few)} than with {many}? (P with {few} minus P with {many}) "
                              + ", ".join(said(c, 0.0, "matched_area") for c in gaps))
+        extra = [c for c in board.get("claims", []) if c.get("outside_claim") and c.get("runs")
+                 and min(c["runs"]) >= MIN_CLAIM_RUNS]
+        for task in dict.fromkeys(t for c in extra for t in c["on"]):
+            on = [c for c in extra if c["on"] == [task]]
+            outside.append(f"on {task} with {label}, at equal protagonist frames "
+                           + ", ".join(said(c, 0.5, "matched_area") for c in on) + "; at equal env frames "
+                           + ", ".join(said(c, 0.5, "area") for c in on))
     if not parts + contrasts:
         return ""
     return ("In short, on the paper's reading (the area under the success curve at equal protagonist frames, over "
@@ -1136,6 +1144,8 @@ def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
             (". At equal env frames (the area over the whole budget, PAGAR's two policies counted; not the paper's "
              "axis: PAGAR's protagonist has had half its baseline's interactions there): "
              + "; ".join(env_frames) if env_frames else "") +
+            (". Not part of the claim (a task of this suite the paper does not plot), the same readings: "
+             + "; ".join(outside) if outside else "") +
             ". The tables below give every reading and each task on its own.")
 
 

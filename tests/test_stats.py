@@ -151,7 +151,7 @@ def test_uneven_seed_counts_use_the_lowest_seeds_on_every_task_and_say_how_many_
                                                    and r["task"] == "PAGAR/DoorKey-6x6-v0")]
     gail = next(e for e in stats.analyse(records, reps=REPS)[0]["entries"] if e["algo"] == "gail")
     assert (gail["runs_per_task"], gail["runs"], gail["left_out"], gail["seeds"]) == (3, 6, 1, "0-2")
-    assert stats.leaderboard_rows({"entries": [gail]})[0][-1] == "0-2 (3 per task; +1 on some tasks, in the per-task table only)"
+    assert stats.leaderboard_rows({"entries": [gail]})[0][-1] == "0-2 (3 per task; +1 on some tasks, not in this ranking)"
     # the per-task table counts every run of a task, the one the ranking leaves out included
     board = stats.analyse(records, reps=REPS)[0]
     per_task = {(r["task"], r["algo"]): r for r in board["per_task"]}
@@ -512,8 +512,12 @@ def test_a_task_outside_the_claim_gets_its_own_marked_row_and_no_part_in_the_ver
     shown = stats.claim_rows([{"demos": 10, "claims": rows}])
     assert shown[3][2] == "FourRooms-v0 (not part of the claim)" and shown[2][2] == "SimpleCrossingS9N2-v0, SimpleCrossingS9N3-v0"
     short = stats.claims_in_short([{"suite": "minigrid-transfer", "demos": 10, "claims": rows}])
-    assert short.count("pagar-gail > gail") == 2  # the row over the claim's tasks, at both frame counts
-    assert f"pagar-gail > gail supported {stats.fmt_interval(rows[2]['matched_area'])}" in short
+    claimed, outside = short.split(". Not part of the claim")
+    assert claimed.count("pagar-gail > gail") == 2  # the row over the claim's tasks, at both frame counts
+    assert f"pagar-gail > gail supported {stats.fmt_interval(rows[2]['matched_area'])}" in claimed
+    assert outside.startswith(" (a task of this suite the paper does not plot), the same readings: on FourRooms-v0 "
+                              "with 10 demonstrations, at equal protagonist frames pagar-gail > gail ")
+    assert f"at equal env frames pagar-gail > gail contradicted {stats.fmt_interval(rows[3]['area'])}" in outside
 
 
 @pytest.mark.parametrize("margin", [stats._DRAW_MARGIN, 0.01])  # 0.01: words run out, more are drawn
@@ -666,9 +670,9 @@ def test_the_in_short_line_uses_each_rows_own_verdict_and_the_boards_title():
            "matched_area": [0.0, 0.0, 0.0], "verdicts": {"matched_area": "tied"}}
     wider = {**gap, "baseline": "gail", "matched_area": [0.3, 0.1, 0.5], "verdicts": {"matched_area": "supported"}}
     short = stats.claims_in_short([{**board, "demos": 1, "demo_contrast": [gap, wider]}])
-    assert ("the gap wider with 1 demonstration than with 10 (P with 1 minus P with 10), the gap of pagar-gail over "
-            "iq-learn the same with both 0.00 [0.00, 0.00], the gap of pagar-gail over gail wider with fewer "
-            "demonstrations 0.30 [0.10, 0.50]") in short
+    assert ("P higher with 1 demonstration than with 10? (P with 1 minus P with 10) for pagar-gail > iq-learn P the "
+            "same with both 0.00 [0.00, 0.00], for pagar-gail > gail P higher with fewer demonstrations 0.30 [0.10, "
+            "0.50]") in short
     older = {**row}
     older.pop("verdicts")  # a leaderboard.json from before the words were stored: judged from the stored P
     assert "gail inconclusive 0.70" in stats.claims_in_short([{**board, "claims": [older]}])
