@@ -600,8 +600,8 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
     runs), each over the tasks the claim is about and nothing else: one row per claimed
     task (each of the paper's plots is one instance of the claim) and, once every claimed
     task has runs, one row over all of them; then one row for each of the claim's ``also_on``
-    tasks (the suite's additions, marked ``outside_claim``, in no row over all tasks and no
-    summary). "Higher return sooner" is read four ways:
+    tasks (the suite's additions, marked ``outside_claim``: in no row over all tasks, and
+    summed up apart by :func:`claims_in_short`). "Higher return sooner" is read four ways:
     P(candidate > baseline) on the final success rate and on the area under the success
     curve (its mean over the curve checkpoints, which rewards getting there first), both at
     an equal budget of env frames and at equal protagonist frames (the paper's x-axis: the
@@ -984,8 +984,8 @@ CLAIMS_EXPLAINED = (
     "in-between evaluations are left out, so that neither curve is a straight line where the other was measured "
     "(a curve that rises early would otherwise favour the side looked at more often). One row per task of the claim (each of the paper's "
     "plots is one instance of it) and, once every task has runs, one over all of them; a task of the suite that the "
-    "claim is not about gets a row of its own, marked \"not part of the claim\", and is in no row over all tasks and "
-    "in no summary. Supported: the CI lies above "
+    "claim is not about gets a row of its own, marked \"not part of the claim\", is in no row over all tasks, and is "
+    "summed up apart. Supported: the CI lies above "
     "0.5; contradicted: below; tied: exactly 0.5 at the point and both ends (as when every run of both sides has "
     "the same score, all at 1.00 say: the reading cannot tell the two apart); "
     f"inconclusive: the CI holds 0.5 otherwise, an end at 0.5 included. No verdict before {MIN_CLAIM_RUNS} runs per task on each side. The comparisons are not corrected for "
@@ -1111,7 +1111,8 @@ def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
     """The bottom line of the claim tables of ``boards``: the paper's reading (the area at
     equal protagonist frames) over all of each claim's tasks, and, where the boards have it,
     the contrast of demonstration counts on the same reading; then the same claims at equal
-    env frames (the area over the whole budget); empty before any such row."""
+    env frames (the area over the whole budget); then, apart, the rows of tasks outside the
+    claim (``outside_claim``) on both readings; empty before any row over a claim's tasks."""
     def said(c: Mapping[str, Any], null: float, reading: str) -> str:  # the row's own words; older rows: the stored P
         words = c.get("verdicts", {}).get(reading) or verdict(c[reading], null)
         if null == 0.0:

@@ -38,7 +38,7 @@ class Claim:
     source: str = "Zhou & Li (NeurIPS 2024)"
     caveat: str = ""  # what a reader of this pair's verdicts should know, printed under the claim
     # tasks of the suite outside the claim, checked the same way, one row each, marked as not the
-    # claim's (never in its row over all tasks or its summary): a suite's addition is shown, not hidden
+    # claim's (never in its row over all tasks; summed up apart): a suite's addition is shown, not hidden
     also_on: tuple[str, ...] = ()
 
 

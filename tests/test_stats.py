@@ -497,8 +497,9 @@ def test_a_claim_is_checked_on_its_own_tasks_only():
 
 def test_a_task_outside_the_claim_gets_its_own_marked_row_and_no_part_in_the_verdict_over_all():
     """The transfer suite's FourRooms, which the paper does not plot: PAGAR behind there and
-    ahead on the claim's tasks. Its row is shown, marked, and the row over all tasks and the
-    summary are the claim's tasks' alone."""
+    ahead on the claim's tasks. Its row is shown, marked; the row over all tasks and the
+    summary's verdicts on the claim are the claim's tasks' alone, and the summary names the
+    outside row apart."""
     tasks = ("PAGAR/SimpleCrossingS9N2-v0", "PAGAR/SimpleCrossingS9N3-v0", "PAGAR/FourRooms-v0")
     by_algo = {a: {t: [make_record(t, a, s, frames=600_000, episodes=20,
                                    success=(0.2 if t.endswith("FourRooms-v0") else 0.9) if a == "pagar-gail" else 0.5,
