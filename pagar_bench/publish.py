@@ -56,7 +56,7 @@ from typing import Any, Iterable, Mapping, NamedTuple, Sequence
 
 from pagar_bench import stats
 from pagar_bench.errors import PagarBenchError
-from pagar_bench.files import atomic_file, directory_lock, load_json_limited, write_json_atomic
+from pagar_bench.files import atomic_file, clean_interrupted_writes, directory_lock, load_json_limited, write_json_atomic
 from pagar_bench.protocol import record_placement, record_suite
 from pagar_bench.records import (MAX_RECORD_DEPTH, SCHEMA_FILE, InvalidRunError, load_runs, record_cell_name,
                                  validate_run)
@@ -767,7 +767,21 @@ def output_lock(out: str | os.PathLike, warn: Any = None) -> Any:
         f"waiting for another publish or submit into {out} to finish"))
 
 
+def clean_published(out: Path) -> None:
+    """Remove what a publish killed mid-write (SIGTERM, ``kill -9``) left in ``out``: the
+    hidden temporary files of :func:`~pagar_bench.files.atomic_file`, in the folders publish
+    owns (``plots/``, ``schema/``, ``runs/<suite>/``) and, in ``out`` itself, beside the
+    files it writes there only (the folder may hold hidden files of its owner's)."""
+    from pagar_bench.tasks.suites import SUITES
+
+    for folder in (out / "plots", out / "schema", out / "runs", *_suite_folders(out / "runs")):
+        clean_interrupted_writes(folder)
+    clean_interrupted_writes(out, {"README.md", "index.html", "leaderboard.json", "custom.md",
+                                   *(f"{name}.md" for name in SUITES)})
+
+
 def _publish(source: Path, out: Path, *, reps: int | None, seed: int, warn: Any) -> dict[str, Any]:
+    clean_published(out)
     target_runs = out / "runs"
     file_by_suite(target_runs, warn)
     found, problems = load_records_with_paths(source)

@@ -366,3 +366,23 @@ def test_publishing_into_a_file_says_so_and_writes_nothing(tmp_path):
     with pytest.raises(WriteError, match="cannot write .*lb/sub: a file on its path is not a folder"):
         publish(results, tmp_path / "lb" / "sub", reps=REPS)
     assert (tmp_path / "lb").read_text() == "not a folder"
+
+
+def test_a_publish_removes_what_a_killed_publish_left_behind(tmp_path):
+    """A publish killed mid-write (the sweep stopped by SIGTERM while publishing) leaves the
+    hidden temporary file of the write it was in; the next publish removes it, in the folders
+    it owns and beside its own files, and leaves the owner's hidden files alone."""
+    results = _results(tmp_path / "sweep", _grid(seeds=[0]))
+    out = tmp_path / "leaderboards"
+    publish(results, out, reps=REPS)
+    left = [out / "plots" / ".minigrid-small-10demos-profiles.png.ezkaocu1.tmp", out / ".README.md.x1y2z3.tmp",
+            out / "runs" / "minigrid-small" / ".DoorKey-6x6-v0__gail__10demos__seed0.json.abc123.tmp",
+            out / "schema" / ".run.schema.json.q1w2e3.tmp"]
+    mine = [out / ".notes.md.draft.tmp", out / ".git-keep"]
+    for path in left + mine:
+        path.write_bytes(b"")
+    before = _digest(out)
+    publish(out, out, reps=REPS)
+    assert not any(p.exists() for p in left) and all(p.exists() for p in mine)
+    assert {k: v for k, v in _digest(out).items() if not k.split("/")[-1].startswith(".")} == \
+        {k: v for k, v in before.items() if not k.split("/")[-1].startswith(".")}  # the page itself unchanged
