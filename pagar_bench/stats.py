@@ -1093,12 +1093,16 @@ def claims_demo_note(claims: Sequence[Mapping[str, Any]]) -> str:
             "resample runs, not demonstration sets.")
 
 
-def _covers_claim(row: Mapping[str, Any]) -> bool:
-    """A claim or contrast row over every task of its claim, with enough runs for a verdict."""
+def _has_verdict(row: Mapping[str, Any]) -> bool:
+    """A claim or contrast row with enough runs for a verdict, and the paper's reading."""
     runs = row.get("runs")
     flat = [n for side in runs for n in (side if isinstance(side, list) else [side])] if runs else []
-    return bool(flat) and min(flat) >= MIN_CLAIM_RUNS and len(row.get("on") or []) == len(row["tasks"]) \
-        and row.get("matched_area") is not None and not row.get("outside_claim")
+    return bool(flat) and min(flat) >= MIN_CLAIM_RUNS and row.get("matched_area") is not None
+
+
+def _covers_claim(row: Mapping[str, Any]) -> bool:
+    """A claim or contrast row over every task of its claim, with enough runs for a verdict."""
+    return _has_verdict(row) and len(row.get("on") or []) == len(row["tasks"]) and not row.get("outside_claim")
 
 
 #: a contrast's verdict (of P with 1 demonstration minus P with 10) in the summary's words: of
@@ -1131,8 +1135,7 @@ def claims_in_short(boards: Sequence[dict[str, Any]]) -> str:
             few, many = gaps[0]["demos"]
             contrasts.append(f"P higher with {_count(few)} than with {many}? (P with {few} minus P with {many}) "
                              + ", ".join(said(c, 0.0, "matched_area") for c in gaps))
-        extra = [c for c in board.get("claims", []) if c.get("outside_claim") and c.get("runs")
-                 and min(c["runs"]) >= MIN_CLAIM_RUNS]
+        extra = [c for c in board.get("claims", []) if c.get("outside_claim") and _has_verdict(c)]
         for task in dict.fromkeys(t for c in extra for t in c["on"]):
             on = [c for c in extra if c["on"] == [task]]
             outside.append(f"on {task} with {label}, at equal protagonist frames "

@@ -21,6 +21,7 @@ PIDFILE="$ROOT/runs/leaderboard_minigrid.pid"
 # of them lives, whatever became of the pid in $PIDFILE (a reboot, a pid the kernel reused).
 LOCKFILE="$ROOT/runs/leaderboard_minigrid.lock"
 OTHERWISE="$TREE/scripts/leaderboard_minigrid.sh"  # the command line of a sweep started by hand or by an older copy
+STOP_OTHERWISE="pkill -f $OTHERWISE; pkill -f \"pagar-bench sweep\""  # how to stop that one (the script, then its sweep)
 # the process group of the sweep this script started, if it is still running
 running_group() {
     [ -e "$LOCKFILE" ] || return 1
@@ -32,8 +33,7 @@ running_group() {
 if [ "${1:-}" = "--stop" ]; then
     if ! group="$(running_group)"; then
         if pgrep -f "$OTHERWISE" >/dev/null; then
-            echo "a leaderboard sweep from $TREE is running that this script did not start: stop it with" \
-                 "pkill -f $OTHERWISE; pkill -f \"pagar-bench sweep\"" >&2
+            echo "a leaderboard sweep from $TREE is running that this script did not start: stop it with $STOP_OTHERWISE" >&2
             exit 1
         fi
         echo "no leaderboard sweep is running"
@@ -62,8 +62,7 @@ if group="$(running_group)"; then
     exit 2
 fi
 if pgrep -f "$OTHERWISE" >/dev/null; then
-    echo "a leaderboard sweep from $TREE is running, started otherwise: stop it first" \
-         "(pkill -f $OTHERWISE; pkill -f \"pagar-bench sweep\")" >&2
+    echo "a leaderboard sweep from $TREE is running, started otherwise: stop it first ($STOP_OTHERWISE)" >&2
     exit 2
 fi
 if [ ! -e "$TREE/.git" ]; then
