@@ -87,8 +87,8 @@ def our_ppo(task: str, frames: int) -> dict:
     learners cost without their reward learning."""
     import torch
 
-    from pagar_bench.algorithms.core import PPOConfig, RolloutCollector, compute_gae, make_actor_critic, \
-        make_vec_env, ppo_update
+    from pagar_bench.algorithms.ppo import PPOConfig, compute_gae, make_actor_critic, ppo_update
+    from pagar_bench.algorithms.rollout import RolloutCollector, make_vec_env
     from pagar_bench.tasks import spec
 
     torch.set_num_threads(1)

@@ -66,13 +66,14 @@ import torch
 from pagar_bench import demos as demos_module
 from pagar_bench.acceptance import evaluate
 from pagar_bench.algorithms import ALGORITHMS, learner_class
+from pagar_bench.algorithms.persistence import load_learner
 from pagar_bench.errors import CorruptFileError, DivergedError, PagarBenchError
 from pagar_bench.files import atomic_dir, check_writable, clean_interrupted_writes, load_json_limited, \
     write_json_atomic
 from pagar_bench.provenance import git_commit, git_dirty, machine, versions
 from pagar_bench.tasks import spec
-from pagar_bench.tasks.seeds import PER_DEMO_SET
-from pagar_bench.validation import check_config_values, check_int, is_number
+from pagar_bench.tasks.seeds import MAX_RUN_SEED, PER_DEMO_SET
+from pagar_bench.validation import MAX_FRAMES, check_config_values, check_int, is_number
 
 RUN_SCHEMA = "pagar-bench-run/1"
 CHECKPOINT_DIR = "checkpoint"
@@ -80,8 +81,6 @@ CHECKPOINT_FORMAT = "pagar-bench-checkpoint"
 CHECKPOINT_FORMAT_VERSION = 1
 MAX_STATE_BYTES = 16 << 20  # state.json: mostly the curve
 MAX_STATE_DEPTH = 16
-MAX_RUN_SEED = 9_999
-MAX_FRAMES = 10**11
 #: what a run writes into its folder (all that interrupted-write clean-up may touch there)
 OUTPUTS = ("run.json", "learner", "reward", CHECKPOINT_DIR, "write-probe")
 
@@ -314,8 +313,6 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
     Raises :class:`DivergedError` (after writing the diverged record) when the weights
     become non-finite, :class:`WriteError` when ``out`` cannot be written.
     """
-    from pagar_bench.algorithms.core import Learner
-
     torch.set_num_threads(1)
     check_run_config(run)
     task = spec(run.task)
@@ -346,7 +343,7 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
         if saved["demos_fingerprint"] != fingerprint:
             raise PagarBenchError(f"the demonstrations differ from those the checkpoint in {out_dir} was trained on "
                                   "(a changed expert or cache?); the run cannot be resumed: start it again")
-        learner = Learner.load(out_dir / CHECKPOINT_DIR / "learner", demos)  # RNG streams included
+        learner = load_learner(out_dir / CHECKPOINT_DIR / "learner", demos)  # RNG streams included
         curve: list[dict[str, Any]] = saved["curve"]
         learner.warnings = dict(saved["warnings"])
         resumes = saved["resumes"] + [{"frames": learner.frames, "wall_time_s": round(elapsed_before, 2)}]

@@ -1,24 +1,8 @@
-"""Checks on config values before anything is built from them: types, ranges, sizes.
+"""Config values checked before anything is built from them: types, ranges, choices, sizes.
 
-Learner configs arrive from JSON files somebody else wrote (``learner.json``, a checkpoint's
-``state.json``, a run record), from ``--set`` on the command line and from Python. Each
-value is checked against its dataclass field before a learner is built, so that a bad
-value is one :class:`PagarBenchError` naming the field and its allowed range, never a
-``TypeError`` from deep inside torch, a ``MemoryError`` or an hour-long hang (``n_envs``
-of a billion, ``hidden`` of ``[10**9]``).
-
-Decisions:
-- types come from the dataclass annotations: ``int`` takes JSON integers (not booleans),
-  ``float`` takes integers and floats (finite), ``bool`` only ``true``/``false``, ``str``
-  at most 64 characters, ``Sequence[int] | None`` a list of at most 8 ints or null;
-- ranges are one table (:data:`FIELD_RANGES`) keyed by field name, shared by every
-  learner (the fields mean the same in each). Sizes are capped far above anything the
-  paper runs (``n_envs`` <= 256, ``n_steps`` <= 65536, layers <= 4096 units,
-  ``buffer_size`` <= 2M) but low enough that a hostile file cannot make a learner
-  allocate gigabytes. Unlisted ints are in [0, 1e9], unlisted floats finite and at most
-  1e12 in magnitude;
-- choices (``transform``, ``irl``, ``divergence``, ``activation``) are checked here too,
-  although the learners check them again, so that a file fails at load, not mid-run.
+A config field declares what it accepts beside its default (:func:`setting`); one checker
+(:func:`check_config_values`) reads the declarations of any config dataclass, so it knows
+no algorithm. Why and how values are bounded: ``docs/reliability.md``.
 """
 
 from __future__ import annotations
@@ -26,68 +10,46 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Sequence
 
 from pagar_bench.errors import PagarBenchError
 
-_INT_MAX = 10**9
-_FLOAT_MAX = 1e12
-_STR_MAX = 64
-_HIDDEN_LAYERS_MAX = 8
-
-#: field name -> (low, high), inclusive; ``low_open`` ranges exclude their low end.
-FIELD_RANGES: dict[str, tuple[float, float]] = {
-    # sizes (ints)
-    "n_envs": (1, 256),
-    "n_steps": (1, 65536),
-    "epochs": (1, 1000),
-    "minibatch_size": (1, 1 << 20),
-    "reward_steps": (1, 10_000),
-    "reward_batch": (0, 1 << 20),
-    "bottleneck": (1, 4096),
-    "policy_updates": (1, 1000),
-    "classifier_steps": (0, 100_000),
-    "classifier_batch": (1, 1 << 16),
-    "expert_trajectories": (0, 10_000),
-    "buffer_size": (1, 2_000_000),
-    "batch_size": (1, 1 << 16),
-    "train_freq": (1, 10_000),
-    "gradient_steps": (1, 10_000),
-    "target_update_interval": (1, _INT_MAX),
-    "value_samples": (1, 1024),
-    "iteration_frames": (1, 1 << 20),
-    # rates and coefficients (floats)
-    "lr": (0.0, 10.0),
-    "reward_lr": (0.0, 10.0),
-    "actor_lr": (0.0, 10.0),
-    "classifier_lr": (0.0, 10.0),
-    "beta_lr": (0.0, 10.0),
-    "gamma": (0.0, 1.0),
-    "gae_lambda": (0.0, 1.0),
-    "tau": (0.0, 1.0),
-    "clip": (0.0, 1e6),
-    "max_grad_norm": (0.0, _FLOAT_MAX),
-    "grad_penalty": (0.0, 1e6),
-    "info_constraint": (0.0, 1e6),
-    "reward_weight_decay": (0.0, 1e3),
-    "classifier_weight_decay": (0.0, 1e3),
-    "ratio_clip": (0.0, 1e6),
-    "off_policy_dual_clip": (0.0, 1e6),
-    "log_ratio_clip": (0.0, 100.0),
-}
-#: fields that must be strictly above their low end (they are divided by or logged)
-_POSITIVE = {"reward_clip", "multiplier", "c_min", "c_max", "alpha", "alpha_chi"}
-_POSITIVE_MAX = 1e9
-_HIDDEN_RANGE = (1, 4096)
+INT_MAX = 10**9
+FLOAT_MAX = 1e12
+POSITIVE_MAX = 1e9
+STR_MAX = 64
+LAYERS_MAX = 8
+LAYER_RANGE = (1, 4096)
+#: frame counts anywhere (a run's budget, a saved learner's counters)
+MAX_FRAMES = 10**11
 
 
-def _choices() -> dict[str, tuple[str, ...]]:
-    from pagar_bench.algorithms.iq_learn import ABSORBING, CHI2_ROWS, VALUE_LOSSES
-    from pagar_bench.reward import ACTIVATIONS, TRANSFORMS
+@dataclass(frozen=True)
+class Allowed:
+    """What one config field accepts (the field's type says int, float, bool or str).
 
-    return {"transform": TRANSFORMS, "irl": ("gail", "vail", "firl"), "divergence": ("fkl", "rkl", "js"),
-            "activation": tuple(ACTIVATIONS), "value_loss": VALUE_LOSSES, "absorbing": ABSORBING,
-            "chi2_rows": CHI2_ROWS}
+    ``low``/``high`` bound numbers (inclusive; ``positive`` means (0, ``POSITIVE_MAX``]);
+    ``choices`` lists the strings a str field takes; ``layers`` marks a list of layer sizes
+    or None; ``at_least`` names a field this one must not be below.
+    """
+
+    low: float | None = None
+    high: float | None = None
+    positive: bool = False
+    choices: tuple[str, ...] | None = None
+    layers: bool = False
+    at_least: str | None = None
+
+
+def setting(default: Any, *, low: float | None = None, high: float | None = None, positive: bool = False,
+            choices: Sequence[str] | None = None, layers: bool = False, at_least: str | None = None) -> Any:
+    """A dataclass field with its default and what it accepts (see :class:`Allowed`).
+
+    Unbounded ints take [0, 1e9], unbounded floats finite values of at most 1e12 in magnitude.
+    """
+    allowed = Allowed(low, high, positive, tuple(choices) if choices is not None else None, layers, at_least)
+    return dataclasses.field(default=default, metadata={"allowed": allowed})
 
 
 def is_int(x: Any) -> bool:
@@ -122,14 +84,12 @@ def check_config_values(cls: type, values: dict[str, Any], where: str) -> dict[s
         raise PagarBenchError(f"{where}: unknown {cls.__name__} option(s) {', '.join(map(str, unknown))[:200]}; "
                               f"known: {', '.join(sorted(fields))}")
     hints = typing.get_type_hints(cls)
-    choices = _choices()
-    out = {}
-    for name, value in values.items():
-        out[name] = _check_field(name, hints[name], value, where, choices)
+    out = {name: _check_field(name, hints[name], _allowed(fields[name]), value, where) for name, value in values.items()}
     merged = {**{k: getattr(cls, k, None) for k in fields}, **out}
-    c_min, c_max = merged.get("c_min"), merged.get("c_max")
-    if is_number(c_min) and is_number(c_max) and c_min > c_max:
-        raise PagarBenchError(f"{where}: c_min ({c_min}) must not exceed c_max ({c_max})")
+    for name, f in fields.items():
+        floor = _allowed(f).at_least
+        if floor and is_number(merged[floor]) and is_number(merged[name]) and merged[floor] > merged[name]:
+            raise PagarBenchError(f"{where}: {floor} ({merged[floor]}) must not exceed {name} ({merged[name]})")
     return out
 
 
@@ -138,41 +98,48 @@ def check_config(config: Any, where: str = "config") -> None:
     check_config_values(type(config), dataclasses.asdict(config), where)
 
 
-def _check_field(name: str, annotation: Any, value: Any, where: str, choices: dict[str, tuple[str, ...]]) -> Any:
+def _allowed(f: dataclasses.Field) -> Allowed:
+    return f.metadata.get("allowed", Allowed())
+
+
+def _check_field(name: str, annotation: Any, allowed: Allowed, value: Any, where: str) -> Any:
     label = f"{where}: {name}"
+    if allowed.layers:
+        if value is None:
+            return None
+        low, high = LAYER_RANGE
+        if (not isinstance(value, (list, tuple)) or len(value) > LAYERS_MAX
+                or not all(is_int(h) and low <= h <= high for h in value)):
+            raise PagarBenchError(f"{label} must be null or a list of at most {LAYERS_MAX} layer sizes "
+                                  f"in [{low}, {high}], got {_show(value)}")
+        return list(value)
     if annotation is bool:
         if not isinstance(value, bool):
             raise PagarBenchError(f"{label} must be true or false, got {_show(value)}")
         return value
     if annotation is int:
-        low, high = FIELD_RANGES.get(name, (0, _INT_MAX))
+        low = 0 if allowed.low is None else allowed.low
+        high = INT_MAX if allowed.high is None else allowed.high
         return check_int(value, name, int(low), int(high), where)
     if annotation is float:
         if not is_number(value):
             raise PagarBenchError(f"{label} must be a finite number, got {_show(value)}")
-        if name in _POSITIVE:
-            if not 0 < value <= _POSITIVE_MAX:
-                raise PagarBenchError(f"{label} must be in (0, {_POSITIVE_MAX:g}], got {_show(value)}")
+        if allowed.positive:
+            high = POSITIVE_MAX if allowed.high is None else allowed.high
+            if not 0 < value <= high:
+                raise PagarBenchError(f"{label} must be in (0, {high:g}], got {_show(value)}")
         else:
-            low, high = FIELD_RANGES.get(name, (-_FLOAT_MAX, _FLOAT_MAX))
+            low = -FLOAT_MAX if allowed.low is None else allowed.low
+            high = FLOAT_MAX if allowed.high is None else allowed.high
             if not low <= value <= high:
                 raise PagarBenchError(f"{label} must be in [{low:g}, {high:g}], got {_show(value)}")
         return float(value)
     if annotation is str:
-        if not isinstance(value, str) or len(value) > _STR_MAX:
-            raise PagarBenchError(f"{label} must be a string of at most {_STR_MAX} characters, got {_show(value)}")
-        if name in choices and value not in choices[name]:
-            raise PagarBenchError(f"{label} must be one of {', '.join(choices[name])}, got {_show(value)}")
+        if not isinstance(value, str) or len(value) > STR_MAX:
+            raise PagarBenchError(f"{label} must be a string of at most {STR_MAX} characters, got {_show(value)}")
+        if allowed.choices is not None and value not in allowed.choices:
+            raise PagarBenchError(f"{label} must be one of {', '.join(allowed.choices)}, got {_show(value)}")
         return value
-    if name == "hidden":  # Sequence[int] | None
-        if value is None:
-            return None
-        low, high = _HIDDEN_RANGE
-        if (not isinstance(value, (list, tuple)) or len(value) > _HIDDEN_LAYERS_MAX
-                or not all(is_int(h) and low <= h <= high for h in value)):
-            raise PagarBenchError(f"{label} must be null or a list of at most {_HIDDEN_LAYERS_MAX} layer sizes "
-                                  f"in [{low}, {high}], got {_show(value)}")
-        return list(value)
     raise PagarBenchError(f"{label}: fields of type {annotation} cannot be set from a file")
 
 

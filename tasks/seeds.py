@@ -13,6 +13,9 @@ DEMO_BASE = 2_000_000_000
 RANGE = 1_000_000_000
 _PER_RUN = 100_000  # seeds reserved for each run / demo set
 PER_DEMO_SET = _PER_RUN  # the most episodes one demonstration set has seeds for
+#: the largest run (and demonstration-set) seed: 100k episode seeds per run in a 1e9 range
+#: leave room for 10,000; the run schema says the same
+MAX_RUN_SEED = 9_999
 
 
 def _check(kind: str, index: int) -> None:

@@ -16,30 +16,9 @@ from typing import Any, Callable
 import gymnasium as gym
 
 from pagar_bench.errors import PagarBenchError, UnknownTaskError
+from pagar_bench.wrappers.success import EpisodeOutcome, SuccessInfo, SuccessPredicate
 
-
-@dataclass
-class EpisodeOutcome:
-    """How an episode ended; what a success predicate is given.
-
-    Attributes:
-        env: the unwrapped env, in its final state.
-        info: the ``info`` dict of the final step, as the base env returned it.
-        episode_return: undiscounted sum of the env's own rewards.
-        length: number of steps taken.
-        terminated: the episode reached a terminal state.
-        truncated: the episode was cut by a time limit.
-    """
-
-    env: gym.Env
-    info: dict
-    episode_return: float
-    length: int
-    terminated: bool
-    truncated: bool
-
-
-SuccessPredicate = Callable[[EpisodeOutcome], bool]
+__all__ = ["EpisodeOutcome", "SuccessPredicate", "TaskSpec", "all_specs", "make_task", "register", "spec"]
 
 
 @dataclass
@@ -78,8 +57,6 @@ class TaskSpec:
 
     def make(self, **kwargs: Any) -> gym.Env:
         """A fresh env of this task, with ``info["is_success"]`` on every episode's last step."""
-        from pagar_bench.wrappers.success import SuccessInfo
-
         return SuccessInfo(self.make_base(**kwargs), self.success)
 
     def summary(self) -> dict[str, Any]:

@@ -10,7 +10,8 @@ import torch
 from gymnasium import spaces
 
 import pagar_bench  # noqa: F401  (registers PAGAR/*)
-from pagar_bench.algorithms.core import Learner, ReturnScaler
+from pagar_bench.algorithms.learner import Learner
+from pagar_bench.algorithms.ppo import ReturnScaler
 from pagar_bench.algorithms.f_irl import (
     DIVERGENCES,
     FIRL,

@@ -18,8 +18,8 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from pagar_bench.algorithms.core import PPOConfig, RolloutCollector, evaluate_policy, make_actor_critic, \
-    make_vec_env, sample_actions
+from pagar_bench.algorithms.ppo import PPOConfig, make_actor_critic
+from pagar_bench.algorithms.rollout import RolloutCollector, evaluate_policy, make_vec_env, sample_actions
 from pagar_bench.tasks import spec
 from pagar_bench.vec_env import TaskVecEnv, make_task_vec_env
 

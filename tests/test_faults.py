@@ -44,7 +44,9 @@ import torch
 
 from pagar_bench import records, training
 from pagar_bench.algorithms import learner_class
-from pagar_bench.algorithms.core import Learner, Rollout
+from pagar_bench.algorithms.agent import PPOAgent
+from pagar_bench.algorithms.learner import Learner
+from pagar_bench.algorithms.rollout import Rollout
 from pagar_bench.cli import main
 from pagar_bench.errors import DivergedError, PagarBenchError
 from pagar_bench.files import WriteError, clean_interrupted_writes, write_json_atomic
@@ -300,29 +302,30 @@ def test_a_saturated_reward_network_never_puts_nan_into_rewards_advantages_or_po
             p.mul_(1e30)  # finite weights, infinite logits: a discriminator saturated far past float range
     seen = {"rewards": [], "advantages": [], "actions": []}
     if algo == "iq-learn":  # no rollouts: its NaN Q must still sample actions the env takes
-        original_act = type(learner)._act
+        original_act = learner.collector.act
 
-        def watch_actions(self, obs):
-            actions = original_act(self, obs)
+        def watch_actions(obs):
+            actions = original_act(obs)
             seen["actions"].append(actions[1])
             return actions
 
-        monkeypatch.setattr(type(learner), "_act", watch_actions)
+        monkeypatch.setattr(learner.collector, "act", watch_actions)
     else:
-        original = Learner.finite_advantages
+        original = PPOAgent.advantages
 
-        def watch(self, rollout):
-            original(self, rollout)
+        def watch(self, rollout, rewards, normalize):
+            out = original(self, rollout, rewards, normalize)
             seen["rewards"].append(rollout.rewards.clone())
             seen["advantages"].append(rollout.advantages.clone())
+            return out
 
-        monkeypatch.setattr(Learner, "finite_advantages", watch)
+        monkeypatch.setattr(PPOAgent, "advantages", watch)
     learner.learn(192 if algo != "iq-learn" else 48)
     for kind in ("rewards", "advantages"):
         assert all(bool(torch.isfinite(t).all()) for t in seen[kind]), kind
     if algo == "iq-learn":
         # every step acted (n_envs 1), each on a non-finite Q, warned
-        assert len(seen["actions"]) == learner.env_frames == learner.warnings["q_nonfinite"] > 0
+        assert len(seen["actions"]) == learner.collector.frames == learner.warnings["q_nonfinite"] > 0
         assert all(learner.venv.action_space.contains(int(a)) for step in seen["actions"] for a in step)
     else:
         assert seen["rewards"], "PPO learners check their advantages"
@@ -339,7 +342,7 @@ def test_a_saturated_reward_network_never_puts_nan_into_rewards_advantages_or_po
 
 def test_the_run_record_counts_the_clamped_faults(tmp_path, monkeypatch):
     klass = learner_class("gail")
-    original = klass._setup
+    original = klass._build
 
     def saturated(self):
         original(self)
@@ -347,7 +350,7 @@ def test_the_run_record_counts_the_clamped_faults(tmp_path, monkeypatch):
             for p in self.irl.reward.parameters():
                 p.mul_(1e30)
 
-    monkeypatch.setattr(klass, "_setup", saturated)
+    monkeypatch.setattr(klass, "_build", saturated)
     record = training.train(_run("gail", 128, 64), tmp_path / "run", tensorboard=False)
     warnings = json.loads((tmp_path / "run" / "run.json").read_text())["warnings"]
     assert warnings == record["warnings"] and warnings["reward_nonfinite"] > 0
@@ -364,7 +367,7 @@ def test_finite_advantages_and_finite_step_clamp_and_count():
                       env_rewards=torch.zeros(n, 1))
     rollout.advantages = torch.tensor([[1.0], [math.nan], [math.inf], [-2.0]])
     rollout.returns = torch.tensor([[0.5], [0.5], [-math.inf], [0.5]])
-    learner.finite_advantages(rollout)
+    learner.agent.finite_advantages(rollout)
     assert rollout.advantages.flatten().tolist() == [1.0, 0.0, 0.0, -2.0]
     assert rollout.returns.flatten().tolist() == [0.5, 0.5, 0.0, 0.5]
     assert learner.warnings == {"advantages_nonfinite": 2, "returns_nonfinite": 1}
@@ -410,7 +413,7 @@ def test_a_diverged_run_prints_one_line_and_exits_2(tmp_path, monkeypatch, capsy
 
     def nan_policy(self):
         with torch.no_grad():
-            next(iter(self.model.policy.parameters())).fill_(math.inf)
+            next(iter(self.agent.policy.parameters())).fill_(math.inf)
         return original(self)
 
     monkeypatch.setattr(learner_class("gail"), "_iteration", nan_policy)
@@ -424,7 +427,7 @@ def test_a_diverged_run_prints_one_line_and_exits_2(tmp_path, monkeypatch, capsy
 def test_weights_with_nan_in_a_saved_learner_are_refused(tmp_path):
     learner = learner_class("gail")(TASK, demos=1, seed=0, **TINY)
     with torch.no_grad():
-        next(iter(learner.model.policy.parameters()))[0] = math.nan
+        next(iter(learner.agent.policy.parameters()))[0] = math.nan
     learner.save(tmp_path / "l")
     with pytest.raises(PagarBenchError, match="NaN or inf"):
         Learner.load(tmp_path / "l")
@@ -501,7 +504,7 @@ def test_a_read_only_file_system_fails_before_any_training(tmp_path, monkeypatch
 
     monkeypatch.setattr(tempfile, "mkstemp", erofs)
     monkeypatch.setattr(tempfile, "mkdtemp", erofs)
-    monkeypatch.setattr(learner_class("gail"), "_setup", lambda self: pytest.fail("trained on a read-only disk"))
+    monkeypatch.setattr(learner_class("gail"), "_build", lambda self: pytest.fail("trained on a read-only disk"))
     monkeypatch.setattr(demos, "load", lambda *a, **k: pytest.fail("got as far as loading demonstrations"))
     (tmp_path / "run").mkdir()
     with pytest.raises(WriteError, match=f"cannot write {tmp_path / 'run'}: the file system is read-only"):

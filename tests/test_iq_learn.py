@@ -12,7 +12,7 @@ import torch
 import pagar_bench  # noqa: F401  (registers PAGAR/*)
 from pagar_bench import demos as demos_module
 from pagar_bench.algorithms import learner_class
-from pagar_bench.algorithms.core import Learner
+from pagar_bench.algorithms.learner import Learner
 from pagar_bench.algorithms.iq_learn import IQLearn, IQLearnConfig, discrete_iq_loss, iq_loss
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.reward import ContinuousSoftQReward, LearnedReward, SoftQReward
@@ -290,7 +290,7 @@ def test_policies_run_the_q_network_and_survive_save_and_load(trained, tmp_path)
 
 def test_stochastic_predict_samples_softmax_of_q_over_alpha():
     learner = IQLearn(DOORKEY, None, seed=0, alpha=0.05)
-    obs = np.repeat(learner.obs[:1], 4000, axis=0)
+    obs = np.repeat(learner.collector.obs[:1], 4000, axis=0)
     torch.manual_seed(0)
     actions, _ = learner.policy.predict(obs, deterministic=False)
     freq = np.bincount(actions, minlength=7) / len(actions)
@@ -302,12 +302,12 @@ def test_time_limits_are_stored_as_not_terminal():
     # a near-uniform policy (large alpha) on DoorKey: episodes end by the 250-step time limit
     learner = IQLearn(DOORKEY, None, seed=0, alpha=100.0, n_envs=2)
     for _ in range(600):
-        learner._step()
-    ended = len(learner.stats.returns)
+        learner.collector.step()
+    ended = len(learner.collector.stats.returns)
     assert ended >= 4
     # MiniGrid terminates only on reaching the goal: every other episode end is a truncation
-    assert int(learner.replay.terminated.sum()) == sum(learner.stats.successes)
-    assert learner.env_frames == 1200
+    assert int(learner.replay.terminated.sum()) == sum(learner.collector.stats.successes)
+    assert learner.collector.frames == 1200
 
 
 def test_continuous_iq_learn_trains_and_exports_a_soft_q_continuous_reward(tmp_path, monkeypatch):

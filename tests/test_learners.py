@@ -7,7 +7,10 @@ import pytest
 import torch
 
 from pagar_bench.algorithms import learner_class
-from pagar_bench.algorithms.core import Learner, Rollout, compute_gae, segment_ids
+from pagar_bench.algorithms.f_irl import segment_ids
+from pagar_bench.algorithms.learner import Learner
+from pagar_bench.algorithms.ppo import compute_gae
+from pagar_bench.algorithms.rollout import Rollout
 from pagar_bench.algorithms.irl import VAILObjective
 from pagar_bench.algorithms.pagar import PAGAR, regret_estimate
 from pagar_bench.errors import PagarBenchError
@@ -130,8 +133,7 @@ def test_tiny_run_counts_every_frame_and_reloads_identically(algo, tmp_path):
     learner.save(tmp_path / "l")
     back = Learner.load(tmp_path / "l")
     assert type(back) is type(learner) and back.frames == learner.frames
-    obs = torch.as_tensor(np.stack([learner.venv_p.reset()[0] if algo.startswith("pagar")
-                                    else learner.venv.reset()[0]] * 3))
+    obs = torch.as_tensor(np.stack([learner.agents[0].venv.reset()[0]] * 3))
     acts = torch.tensor([0, 2, 5])
     with torch.no_grad():
         np.testing.assert_array_equal(learner.reward(obs, acts).numpy(), back.reward(obs, acts).numpy())

@@ -8,8 +8,9 @@ import pytest
 import torch
 
 from pagar_bench.algorithms import pagar as pagar_module
-from pagar_bench.algorithms.core import evaluate_policy, ppo_update
-from pagar_bench.algorithms.gail import rollout_batch, score
+from pagar_bench.algorithms import agent as agent_module
+from pagar_bench.algorithms.ppo import ppo_update
+from pagar_bench.algorithms.rollout import evaluate_policy, score
 from pagar_bench.algorithms.pagar import PAGAR, PAGARConfig, regret_estimate
 from pagar_bench.tasks import spec
 
@@ -49,15 +50,15 @@ def _learner(**overrides):
 
 def test_reward_loss_is_minus_c_times_regret_with_ratios_of_the_current_policies(monkeypatch):
     learner = _learner(adaptive=False, multiplier=0.5)
-    roll_p = learner.collector_p.collect(32)
-    roll_a = learner.collector_a.collect(32)
+    roll_p = learner.protagonist.collector.collect(32)
+    roll_a = learner.antagonist.collector.collect(32)
     # make the two policies differ so that the ratios are not all 1
     with torch.no_grad():
-        learner.antagonist.policy.action_net.bias.add_(torch.linspace(-2, 2, learner.venv_a.action_space.n))
+        learner.antagonist.policy.action_net.bias.add_(torch.linspace(-2, 2, learner.antagonist.venv.action_space.n))
     captured = {}
 
-    def fake_reward_steps(irl, optimizer, expert, agent, config, generator, extra_loss, learner, extra_batches,
-                          clamp_rewards=True):
+    def fake_reward_steps(irl, optimizer, expert, agent, config, generator, step, *, steps, extra_loss,
+                          extra_batches, clamp_rewards=True):
         r_agent = torch.zeros(agent["obs"].shape[0], requires_grad=True)
         r_extra = [torch.zeros(b["obs"].shape[0], requires_grad=True) for b in extra_batches]
         loss, stats = extra_loss(r_agent, r_extra)
@@ -88,7 +89,7 @@ def test_reward_loss_is_minus_c_times_regret_with_ratios_of_the_current_policies
 @pytest.mark.parametrize("irl, output", [("gail", "trunk.2"), ("vail", "head")])
 def test_regret_clamp_false_gives_the_regret_the_rewards_beyond_the_clamp_with_their_gradient(irl, output):
     learner = _learner(irl=irl)
-    agent = rollout_batch(learner.collector_a.collect(32))
+    agent = learner.antagonist.collector.collect(32).transitions()
     expert = learner.expert.sample(agent["obs"].shape[0], learner.generator)
     reward = learner.irl.reward
     layer = dict(reward.named_modules())[output]
@@ -111,13 +112,13 @@ def test_regret_clamp_reaches_the_reward_steps(monkeypatch):
                         lambda *a, **k: seen.append(k["clamp_rewards"]) or real(*a, **k))
     for clamp in (True, False):
         learner = _learner(regret_clamp=clamp)
-        learner._reward_update(learner.collector_p.collect(32), learner.collector_a.collect(32))
+        learner._reward_update(learner.protagonist.collector.collect(32), learner.antagonist.collector.collect(32))
     assert seen == [True, False]
 
 
 def test_multiplier_grows_under_delta_and_shrinks_over_it(monkeypatch):
     learner = _learner(delta=1.2, c_min=1e-6, c_max=1e6, multiplier=1e-2)
-    roll_p, roll_a = learner.collector_p.collect(32), learner.collector_a.collect(32)
+    roll_p, roll_a = learner.protagonist.collector.collect(32), learner.antagonist.collector.collect(32)
     for irl_loss, direction in ((0.7, +1), (1.386, -1)):
         monkeypatch.setattr(pagar_module, "reward_steps", lambda *a, **k: {"irl_loss": irl_loss})
         before = learner.log_c
@@ -128,7 +129,7 @@ def test_multiplier_grows_under_delta_and_shrinks_over_it(monkeypatch):
 
 def _fresh_policy_and_rollouts():
     learner = _learner(ent_coef=0.0, vf_coef=0.0, off_policy_dual_clip=0.0)
-    roll_p, roll_a = learner.collector_p.collect(32), learner.collector_a.collect(32)
+    roll_p, roll_a = learner.protagonist.collector.collect(32), learner.antagonist.collector.collect(32)
     for r in (roll_p, roll_a):
         r.returns = r.values.clone()
     roll_p.advantages = torch.zeros_like(roll_p.values)  # only the off-policy term can move pi_P
@@ -206,7 +207,7 @@ def test_policies_reward_adds_the_log_prob_corrections_of_each_mode(monkeypatch,
     learner = _learner(policy_reward=mode, normalize_reward=False)
     antagonist = learner.antagonist.policy
     seen = []
-    real_gae = pagar_module.compute_gae
+    real_gae = agent_module.compute_gae
 
     def spy(rollout, rewards, gamma, lam):
         # called after both rollouts, before any update: pi_A is the one that collected B_A
@@ -215,7 +216,7 @@ def test_policies_reward_adds_the_log_prob_corrections_of_each_mode(monkeypatch,
             seen.append((rewards.clone(), score(learner.irl.reward, rollout), logp_a, rollout.flat("log_probs")))
         real_gae(rollout, rewards, gamma, lam)
 
-    monkeypatch.setattr(pagar_module, "compute_gae", spy)
+    monkeypatch.setattr(agent_module, "compute_gae", spy)
     learner._iteration()
     (rew_p, disc_p, logp_a_on_p, logp_p_on_p), (rew_a, disc_a, logp_a_on_a, behaviour_a) = seen
     assert torch.allclose(logp_a_on_a, behaviour_a, atol=1e-5)  # B_A's log-probs are pi_A's
@@ -259,7 +260,7 @@ def test_rewards_are_return_normalised_for_ppo_on_minigrid_and_for_firl():
     learner = GAIL(TASK, demos=1, **TINY)
     assert learner.config.normalize_reward
     learner.learn(learner.config.n_envs * learner.config.n_steps)
-    assert learner.scaler.count > 1 and learner.scaler.var != 1.0
+    assert learner.agent.scaler.count > 1 and learner.agent.scaler.var != 1.0
 
 
 def test_unknown_policy_reward_is_refused():
@@ -276,7 +277,7 @@ def test_reward_first_moves_the_reward_step_before_the_rollouts_are_scored(monke
     real_update, real_score = learner._reward_update, pagar_module.score
     monkeypatch.setattr(learner, "_reward_update", lambda *a: order.append("reward") or real_update(*a))
     monkeypatch.setattr(pagar_module, "score", lambda *a: order.append("score") or real_score(*a))
-    monkeypatch.setattr(pagar_module, "ppo_update", lambda *a, **k: order.append("ppo") or {})
+    monkeypatch.setattr(agent_module, "ppo_update", lambda *a, **k: order.append("ppo") or {})
     metrics = learner._iteration()
     expected = ["score", "score", "ppo", "ppo", "reward"]
     assert order == (["reward"] + expected[:-1] if reward_first else expected)

@@ -43,7 +43,7 @@ from hypothesis import strategies as st
 from pagar_bench import demos as demos_module
 from pagar_bench import files, publish, records, training
 from pagar_bench.algorithms import learner_class
-from pagar_bench.algorithms.core import Learner
+from pagar_bench.algorithms.learner import Learner
 from pagar_bench.demos import Demonstrations
 from pagar_bench.errors import CorruptFileError, PagarBenchError, UntrustedFileError
 from pagar_bench.reward import LearnedReward

@@ -1,12 +1,40 @@
-"""``SuccessInfo``: put the task's success verdict into ``info["is_success"]``."""
+"""``SuccessInfo``: put the task's success verdict into ``info["is_success"]``.
+
+A success predicate is a function of how an episode ended (:class:`EpisodeOutcome`); the
+tasks (``pagar_bench.tasks``) give one to each env they make through this wrapper.
+"""
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Callable
 
 import gymnasium as gym
 
-from pagar_bench.tasks.spec import EpisodeOutcome, SuccessPredicate
+
+@dataclass
+class EpisodeOutcome:
+    """How an episode ended; what a success predicate is given.
+
+    Attributes:
+        env: the unwrapped env, in its final state.
+        info: the ``info`` dict of the final step, as the base env returned it.
+        episode_return: undiscounted sum of the env's own rewards.
+        length: number of steps taken.
+        terminated: the episode reached a terminal state.
+        truncated: the episode was cut by a time limit.
+    """
+
+    env: gym.Env
+    info: dict
+    episode_return: float
+    length: int
+    terminated: bool
+    truncated: bool
+
+
+SuccessPredicate = Callable[[EpisodeOutcome], bool]
+
 
 
 class SuccessInfo(gym.Wrapper):

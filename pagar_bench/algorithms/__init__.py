@@ -2,7 +2,8 @@
 
 Every learner has SB3's shape: ``Algo(task, demos, seed=0, **config)``, ``.learn(frames)``,
 ``.reward`` (a :class:`pagar_bench.reward.LearnedReward`), ``.policy`` (an SB3 model),
-``.save(dir)`` and ``Algo.load(dir)``.
+``.save(dir)`` and ``Algo.load(dir)``. The registry maps CLI names to classes by import path,
+so reading it imports no learner (and no torch). The modules: ``docs/algorithms/README.md``.
 """
 
 from __future__ import annotations

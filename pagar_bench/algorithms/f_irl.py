@@ -1,52 +1,15 @@
 """f-IRL (Ni et al., CoRL 2020): inverse RL by matching the expert's state marginal.
 
-The reward is state-only, r_theta(s). One iteration:
-  1. train the policy under r_theta: ``policy_updates`` PPO iterations (rollout, score, update);
-  2. fit a state classifier, expert (label 1) against the agent's last rollout (label 0):
-     at the BCE optimum its logit is log u(s) = log rho_E(s) / rho_theta(s);
-  3. step the reward along the analytic gradient of D_f(rho_E || rho_theta) (Theorem 4.1):
+The reward is state-only, r_theta(s). One iteration: train the policy under r_theta
+(``policy_updates`` PPO iterations); fit a state classifier, expert (label 1) against the
+agent's last rollout, whose logit estimates log u(s) = log rho_E(s) / rho_theta(s); step the
+reward along the analytic gradient of D_f(rho_E || rho_theta) (their Theorem 4.1),
 
-        grad_theta D_f = Cov_tau( sum_t h_f(u(s_t)), sum_t grad r_theta(s_t) ) / (alpha T)
-        FKL h = -u,   RKL h = -log u,   JS h = -log(1 + u)
+    grad_theta D_f = Cov_tau( sum_t h_f(u(s_t)), sum_t grad r_theta(s_t) ) / T,
+    FKL h = -u,   RKL h = -log u,   JS h = -log(1 + u).
 
-     as the surrogate L = mean_tau[(H_tau - mean H) R_theta(tau)] / T, H detached, whose
-     gradient is exactly that covariance; minimising L descends the divergence.
-
-:class:`FIRLObjective` packs steps 2 and 3 behind the :class:`IRLObjective` interface, so the
-same loss is PAGAR's IRL part (``PAGAR(task, demos, irl="firl")``).
-
-Decisions beyond ALGORITHMS.md (the paper's tasks have a fixed horizon; ours end early):
-- absorbing state (``absorbing``, default on). MiniGrid ends at the goal, so the marginals
-  are taken over the states plus an absorbing state entered at termination and kept until
-  the horizon T, where r = 0 (what PPO's bootstrap and the reward wrapper assume):
-  eta(s) = rho(s) L / T, eta(abs) = 1 - L / T with L the mean episode length. Then
-  u(s) = (rho_E / rho_theta)(s) L_E / L_theta, u_abs = (T - L_E) / (T - L_theta), and
-
-        grad D_f(eta_E || eta_theta) = Cov_tau( sum_t [h(u(s_t)) - h(u_abs)], sum_t grad r(s_t) ) / T
-
-  (:func:`absorbing_log_ratios`; the paper's formula is the case where every episode lasts
-  T). Uncorrected, the constant in h is not free once lengths vary: the paper's FKL
-  h = -u <= 0 makes every extra step lower H, which raises the reward of long episodes (the
-  tests show the gradient is then wrong; on DoorKey-5x5 it learned slower: 0.12 against
-  1.00 success at 51k frames, both 1.00 at 100k). Where episode lengths are unknown
-  (PAGAR's flat batches), ``center_h`` uses the normalised-marginal version,
-  h - E_rho_theta[h] (exact too, without the pull toward the expert's episode length);
-- PPO's reward scaling (``normalize_reward``, default on): the policy is trained on r over
-  the running std of the discounted return (:class:`ReturnScaler`, SB3's VecNormalize). The
-  reward's scale is free in f-IRL and grows toward the clamp; unscaled, returns near -1000
-  made the critic's loss ~1e4 and stalled PPO (0 % success at 100k frames, against 1.00).
-  The learned reward itself is not rescaled;
-- trajectories are the episode segments of a rollout (:func:`segment_ids`: an episode cut
-  by the rollout's end counts as a segment, which blurs the length term above; accepted);
-  L divides by the number of states; the mean episode length of the agent is the renewal
-  estimate (rollout steps per episode end, at most T);
-- as in the authors' code (``resample_episodes``), ``expert_trajectories`` expert episodes,
-  resampled each step, join the agent's trajectories in the covariance batch;
-- the classifier keeps training across iterations (the authors do not reinitialise it); its
-  log-ratio is clamped to +-``log_ratio_clip`` (the authors' 10) before h is taken;
-- continuous tasks use PPO as the inner learner too (the paper used SAC), with the MuJoCo
-  PPO settings of :meth:`PPOConfig.for_task`; the absorbing state then pulls the other way
-  (an expert that never falls has u_abs ~ 0), toward long episodes. Untuned there.
+:class:`FIRLObjective` packs the last two steps behind :class:`IRLObjective`, so the same
+loss is PAGAR's IRL part. Decisions (absorbing state, scaling): ``docs/algorithms/f_irl.md``.
 """
 
 from __future__ import annotations
@@ -59,13 +22,16 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from pagar_bench.algorithms.core import PPOConfig, PPOImitation, adam, segment_ids
-from pagar_bench.algorithms.gail import rollout_batch, score
+from pagar_bench.algorithms.agent import PPOAgent, iteration_metrics
 from pagar_bench.algorithms.irl import IRLObjective
+from pagar_bench.algorithms.learner import Learner, adam
+from pagar_bench.algorithms.ppo import PPOConfig
+from pagar_bench.algorithms.rollout import Rollout, score
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.networks import MINIGRID_HIDDEN, MLP, MUJOCO_HIDDEN, is_minigrid_view, make_encoder
 from pagar_bench.reward import LearnedReward, make_reward
 from pagar_bench.tasks.spec import TaskSpec
+from pagar_bench.validation import setting
 
 DIVERGENCES = ("fkl", "rkl", "js")
 
@@ -81,20 +47,20 @@ class FIRLConfig(PPOConfig):
     256 + 256 states per reward step (the authors: 1200 steps of 800).
     """
 
-    divergence: str = "fkl"  # "fkl" | "rkl" | "js"
-    reward_lr: float = 1e-3
-    reward_weight_decay: float = 1e-3
-    reward_steps: int = 3  # reward gradient steps per iteration
-    reward_clip: float = 10.0
-    policy_updates: int = 1  # PPO iterations (rollout + update) per reward update
-    classifier_lr: float = 3e-4
-    classifier_weight_decay: float = 1e-4
-    classifier_steps: int = 20  # per reward step
-    classifier_batch: int = 256  # per class
-    log_ratio_clip: float = 10.0
-    expert_trajectories: int = 10  # resampled expert episodes in the covariance batch (0: agent only)
-    absorbing: bool = True  # marginals over S + an absorbing state after termination (module docstring)
-    center_h: bool = True  # without episode lengths: h - E_rho_theta[h] (module docstring)
+    divergence: str = setting("fkl", choices=DIVERGENCES)
+    reward_lr: float = setting(1e-3, low=0.0, high=10.0)
+    reward_weight_decay: float = setting(1e-3, low=0.0, high=1e3)
+    reward_steps: int = setting(3, low=1, high=10_000)  # reward gradient steps per iteration
+    reward_clip: float = setting(10.0, positive=True)
+    policy_updates: int = setting(1, low=1, high=1000)  # PPO iterations (rollout + update) per reward update
+    classifier_lr: float = setting(3e-4, low=0.0, high=10.0)
+    classifier_weight_decay: float = setting(1e-4, low=0.0, high=1e3)
+    classifier_steps: int = setting(20, low=0, high=100_000)  # per reward step
+    classifier_batch: int = setting(256, low=1, high=1 << 16)  # per class
+    log_ratio_clip: float = setting(10.0, low=0.0, high=100.0)
+    expert_trajectories: int = setting(10, low=0, high=10_000)  # resampled expert episodes in the covariance batch
+    absorbing: bool = True  # marginals over S + an absorbing state after termination (docs)
+    center_h: bool = True  # without episode lengths: h - E_rho_theta[h] (docs)
     normalize_reward: bool = True  # PPO sees r / std(discounted return); the learned reward is r
 
     @classmethod
@@ -338,7 +304,21 @@ def make_firl_objective(spaces_: tuple, config: Any, algorithm: str, task_id: st
 # the learner
 
 
-class FIRL(PPOImitation):
+def segment_ids(rollout: Rollout) -> torch.Tensor:
+    """Flat ``(n_steps * n_envs,)`` ids of the episode segment each step belongs to.
+
+    A segment is a maximal run of one env's steps within one episode (a rollout cuts
+    episodes at its ends): the trajectories of f-IRL's covariance.
+    """
+    done = rollout.done().long()
+    # steps after an episode end start a new segment
+    starts = torch.cat([torch.zeros(1, rollout.n_envs, dtype=torch.long), done[:-1]], 0).cumsum(0)
+    per_env = starts.max() + 1
+    ids = starts + torch.arange(rollout.n_envs)[None, :] * per_env
+    return ids.reshape(-1)
+
+
+class FIRL(Learner):
     """f-IRL with a PPO policy learner and a state-only reward r_theta(s).
 
     ``FIRL(task, demos, seed=0, **config)``: see :class:`FIRLConfig`. ``.reward`` is the
@@ -352,15 +332,14 @@ class FIRL(PPOImitation):
     def default_config(cls, task: TaskSpec) -> FIRLConfig:
         return FIRLConfig.for_task(task)
 
-    def _make_irl(self) -> FIRLObjective:
-        irl = make_firl_objective((self.venv.observation_space, self.venv.action_space), self.config, self.algo,
-                                  self.task.id, self.generator)
-        irl.horizon = self.task.horizon if self.config.absorbing else None  # PAGAR's batches: never
+    def _build(self) -> None:
+        c = self.config
+        self.agent = PPOAgent(self.task, c, self.seed, warn=self.warn)
+        self.irl = make_firl_objective((self.agent.venv.observation_space, self.agent.venv.action_space), c,
+                                       self.algo, self.task.id, self.generator)
+        self.irl.horizon = self.task.horizon if c.absorbing else None  # PAGAR's batches: never
         # the weight decay is in the objective's loss (so PAGAR's optimizer applies it too)
-        return irl
-
-    def _setup(self) -> None:
-        super()._setup()
+        self.reward_optimizer = adam(self.irl.reward.parameters(), lr=c.reward_lr)
         if self.demos is not None:
             ends = torch.as_tensor(self.demos.transitions().episode_end)
             # episode id of every expert transition
@@ -372,26 +351,46 @@ class FIRL(PPOImitation):
         c = self.config
         # 1. train the policy under the current r_theta
         for _ in range(c.policy_updates):
-            rollout = self.collector.collect(c.n_steps)
+            rollout = self.agent.collect()
             rewards = score(self.irl.reward, rollout)
-            ppo = self._policy_update(rollout, rewards)
-        agent = rollout_batch(rollout)
+            self.agent.advantages(rollout, rewards, c.normalize_reward)
+            ppo = self.agent.update([(rollout, True)], self.generator)
+        agent = rollout.transitions()
         agent["segment"] = segment_ids(rollout)
         if c.absorbing:
             # renewal estimate of the mean episode length: steps per episode end, at most T
-            ends = int((rollout.terminated | rollout.truncated).sum())
+            ends = int(rollout.done().sum())
             agent["episode_length"] = torch.tensor(min(float(self.task.horizon), len(agent["obs"]) / max(ends, 1)))
         # 2-3. fit the classifier on expert vs the last rollout, then step r_theta along -grad D_f
         stats: dict[str, float] = {}
         for _ in range(c.reward_steps):
             loss, stats = self.irl.loss(self.expert_states, agent)
             self.finite_step(self.reward_optimizer, loss, "reward")
-        return self._round_metrics(stats, ppo, rewards)
+        return iteration_metrics(stats, ppo, rewards, self.agent)
+
+    @property
+    def reward(self):
+        return self.irl.reward
+
+    @property
+    def policy(self):
+        return self.agent.model
+
+    @property
+    def agents(self):
+        return (self.agent,)
 
     def _modules(self):
         # the reward is saved and restored by the base class (reward/)
-        return {"policy": self.model.policy, "classifier": self.irl.classifier}
+        return {"policy": self.agent.policy, "classifier": self.irl.classifier}
 
     def _optimizers(self):
-        return {"policy": self.model.policy.optimizer, "reward": self.reward_optimizer,
+        return {"policy": self.agent.policy.optimizer, "reward": self.reward_optimizer,
                 "classifier": self.irl.classifier_optimizer}
+
+    def _extra_state(self):
+        return {"return_scaler": self.agent.scaler.state()}
+
+    def _load_extra_state(self, state):
+        if "return_scaler" in state:
+            self.agent.scaler.load_state(state["return_scaler"])

@@ -1,115 +1,16 @@
 """IQ-Learn (Garg et al., 2021): inverse soft-Q learning, no adversary, no explicit reward.
 
 One Q-function is learned; the reward is implicit, r(s, a, s') = Q(s, a) - gamma (1 - d) V(s'),
-and the policy is Q's soft-greedy policy. Each vec-env step (``n_envs`` frames): act with
-the policy in the envs (one batched forward pass), store the transitions in the online
-replay, then ``gradient_steps`` steps on the chi^2 "value" objective over a batch of
-``batch_size`` expert plus ``batch_size`` online transitions (ALGORITHMS.md, IQ-Learn):
+and the policy is Q's soft-greedy policy. Each vec-env step (``n_envs`` frames): act in the
+envs, store the transitions in the online replay, then ``gradient_steps`` steps on the chi^2
+"value" objective over ``batch_size`` expert plus ``batch_size`` online transitions:
 
     J(Q) = -E_E[ Q(s,a) - gamma (1-d) V(s') ] + E_{E u pi}[ V(s) - gamma (1-d) V(s') ]
            + 1/(4 alpha_chi) E_{E u pi}[ (Q(s,a) - gamma (1-d) V(s'))^2 ]
 
-with d true termination only: a time-limit truncation bootstraps V(s') from the final
-observation SB3 keeps in ``infos[i]["terminal_observation"]``.
-
-- Discrete actions (MiniGrid): Q(s, .) over the paper's encoder, V(s) = alpha logsumexp(Q(s, .)/alpha),
-  pi = softmax(Q/alpha). The Q-network *is* the exported reward (``"soft-q"`` kind).
-- Box actions (MuJoCo): a SAC actor pi (tanh Gaussian) and Q(s, a);
-  V(s) = Q(s, a~pi) - alpha log pi(a|s); the actor maximises E[Q(s, a~pi) - alpha log pi] on
-  expert and online states. Q and the actor together are the exported reward
-  (``"soft-q-continuous"`` kind).
-
-Decisions beyond ALGORITHMS.md, checked against the authors' code (github.com/Div99/IQ-Learn,
-``train_iq.py``, ``iq.py``, ``conf/``):
-- Target network: on. The authors' discrete runs (``agent=softq``) default to ``use_target: False``:
-  V(s') from the online Q *with* its gradient, the objective exactly as derived (J is
-  concave in Q). Their MuJoCo runs use a target critic with soft updates (tau 0.005 every
-  update). On DoorKey-5x5 with 10 demos the online-gradient version learnt in 5k frames but
-  then drifted on one seed of three (held-out success 0.96 -> 0.90 -> 0.70 at 5k/25k/50k
-  frames); with the soft-updated target that seed stayed at 1.00 (``benchmarks/iq_learn_check.py``).
-  So both families use the target, tau 0.005 every update; ``use_target=False`` gives the
-  authors' discrete setting.
-- The chi^2 term is on expert *and* online samples (their ``method.regularize=True``), using
-  the stored online actions as written in ALGORITHMS.md (their code uses a fresh policy
-  action for the online half).
-- Expert samples always score their own actions; the replay of the online policy holds
-  ``buffer_size`` transitions (FIFO); learning starts once it holds ``learning_starts``.
-  The replay is saved only in training checkpoints (``save(training_state=True)``).
-- MiniGrid default: the ``"fast"`` preset, 16 envs and one update of 128 + 128 transitions
-  per vec-env step (16 frames), not the authors' one env and one update of 32 + 32 per
-  frame (``IQLearnConfig.for_task(task, preset="authors")``, or ``--set n_envs=1 --set
-  batch_size=32``). The authors' rate is one gradient pass per frame, ~250 frames/s on one
-  CPU thread; the leaderboard's 0.6M-4M frames x 10 seeds per cell cannot be run at that
-  rate. The same gradient data per frame in larger batches (8 envs, 256 + 256) was still
-  only ~850 frames/s (the network's forward and backward passes are then the cost), so the
-  fast preset also passes 4x fewer transitions per frame (16 instead of 64) in 16x fewer
-  updates: ~3,000 frames/s on DoorKey-6x6 (``benchmarks/iq_learn_throughput.py``, results in
-  ``benchmarks/results/iq_learn_throughput.json``). It learns as the authors' setting did:
-  DoorKey-5x5, 10 demos, 150k frames (the quality bar, ``benchmarks/sanity.py``): 1.00
-  held-out success over 100 episodes on seeds 0-2, 0.97-1.00 at every checkpoint from 12.5k
-  frames, ~100 s a run (the authors' setting: 1.00 on seeds 0-2 too, 570-840 s a run).
-  Learner iterations are 256 frames (``iteration_frames``), so the base class's
-  per-iteration checks (all weights finite) are paid once per 256 frames, not once per
-  frame; the Adams are fused (:func:`core.adam`).
-- On DoorKey-6x6 IQ-Learn stays well below the PPO-based learners (leaderboard: 0.19-0.21
-  final success at 600k frames, against GAIL's 1.00 with 10 demos); on the leaderboard's
-  seeds its held-out success peaks at 25k-50k frames and drifts down. Checked before keeping the defaults
-  (``python benchmarks/iq_learn_check.py --task PAGAR/DoorKey-6x6-v0 --frames 25000 50000 100000
-  200000 300000 --episodes 30 [--set ...]``; records in ``benchmarks/results/iq_learn_doorkey6/``,
-  30 held-out episodes a point, so +- ~0.09): 4x the updates per frame (``n_envs=4``), the
-  authors' no-target setting, lr 3e-5 and temperatures 0.03-0.3 end at 0.2-0.8 and
-  none lifts it consistently. Seed 0 (10 demos) at 300k: default 0.40, ``n_envs=4`` 0.30,
-  ``use_target=False`` 0.20, lr 3e-5 0.30, alpha 0.1 0.63; seed 100 (not a leaderboard
-  seed) at 300k, alpha 0.01/0.03/0.1/0.3: 0.67/0.80/0.50/0.63 with 10 demos and
-  0.40/0.33/0.40/0.33 with 1 demo, whose greedy policy never succeeds (0.00-0.03). So the
-  gap is the method's on these randomised layouts at this budget, not a setting we
-  starved; alpha stays the authors' 0.01.
-  A later audit against the authors' code suspected the absorbing state: in MiniGrid the
-  only true termination is the goal, and with V(s_A) = 0 a positive implicit reward on
-  expert-like states makes wandering worth more than arriving (the held-out episodes do
-  lengthen as success falls). Checked the same way on seed 100 (50k/150k/300k frames;
-  ``seed100_d*_{default,repeat,hard4,repeat_notarget}.json``): default 0.43/0.47/0.53 with
-  10 demos and 0.13/0.20/0.30 with 1; ``absorbing="repeat"`` (LS-IQ's, which makes the goal
-  worth its reward repeated) 0.43/0.27/0.40 and 0.00/0.17/0.00; the authors' hard target
-  copy every 4 updates (``tau=1.0``, ``target_update_interval=4``) 0.23/0.37/0.27; repeat
-  without a target 0.77/0.63/0.60 (10 demos); the authors' Atari recipe, whose loss sees
-  the expert's rows only (``value_loss="value_expert"``, ``chi2_rows="expert"``, alpha
-  0.001, no target: their ``method.loss=value_expert method.chi=True``), 0.53/0.50/0.50
-  (``seed100_d10_atari.json``). None beyond the +- 0.09 of 30 episodes at 300k, and the
-  defaults stand.
-- ``.policy`` is an SB3 model that runs our networks (the modules are shared, never copied):
-  a ``DQN`` whose policy samples softmax(Q/alpha) on ``predict(deterministic=False)`` (SB3's
-  DQN would act greedily there, its epsilon being 0 outside ``learn``) and acts greedily on
-  ``deterministic=True``; for Box actions a ``SAC`` model whose actor and single critic are
-  ours. Sampling uses torch's global RNG.
-- The continuous actor uses SB3's log-std clamp [-20, 2] (the authors squash to [-5, 2])
-  so SB3's SAC runs it unchanged.
-- Continuous default: the ``"fast"`` preset, the authors' MuJoCo settings with two changes.
-  (1) 4 envs, one update of 256 + 256 per vec-env step (the authors: one per frame), for
-  the same reason as on MiniGrid: ~15 ms per update on one CPU thread. (2) The absorbing
-  state after a true termination is worth LS-IQ's bound V(s_A) = r_min / (1 - gamma) = -200
-  (``absorbing="min"``), not IQ-Learn's 0. Why: on InvertedPendulum only the policy ever
-  terminates (the expert balances all 1000 steps, which end by truncation), and with
-  V(s_A) = 0 the "value" objective gives the policy's states a negative implicit reward
-  (-0.8 to -1.0 per step at 10k-40k frames), so falling pays: held-out success 0.00 at
-  10k-40k frames, training episodes shrinking from 41 to 15 steps (seed 0, 4 envs). The
-  alternatives tried (``benchmarks/iq_learn_check.py``, 20 held-out episodes, 4 envs):
-  the authors' own choice for MuJoCo envs that terminate (``method.loss=v0`` for Hopper,
-  Walker2d, Humanoid in their ``scripts/run_mujoco.sh``; here ``value_loss="v0"``) makes
-  the policy's reward positive and learns to balance, but does not stay there (Q grows
-  with nothing anchoring it on the policy's states): 1.00 then 0.00 at 20k/40k frames on
-  seed 0, 0.00/1.00/0.55 at 20k/40k/60k on seed 1 (the cart drifts off late in the
-  episode), 0.20/0.00/0.00 on seed 2. LS-IQ's ``treat_absorbing_states`` with the IQ loss
-  (``absorbing="repeat"``: chi^2 of terminal rows weighted 1 - gamma) lengthened the
-  episodes but was 0.00 to 60k frames on seed 0 (policy reward falling to -19), and
-  ``v0`` with ``min`` stayed at 0.00 to 40k. ``min`` with the "value" loss learns once the
-  critic has fitted the terminal targets (-198): 1.00 at 60k frames on seed 1 (also with 2
-  envs and 128 + 128), 0.60 at 40k and 1.00 at 120k on seed 0; the quality bar's runs
-  (200k frames, 3 seeds) are in ``benchmarks/results/sanity/runs/``.
-- The exported reward of a terminal transition is r = Q(s, a) (the soft-q kinds' rule):
-  the absorbing state's value is inside Q, so an agent retrained on the reward receives it
-  at the step it falls (up to the reward's clip), which makes its returns those of the
-  learner's MDP.
+with d true termination only. Discrete actions: V(s) = alpha logsumexp(Q(s, .)/alpha), pi =
+softmax(Q/alpha). Box actions: a SAC actor, V(s) = Q(s, a~pi) - alpha log pi(a|s).
+Presets, decisions and their evidence: ``docs/algorithms/iq_learn.md``.
 """
 
 from __future__ import annotations
@@ -122,16 +23,16 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from gymnasium import spaces
-from stable_baselines3 import DQN, SAC
-from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
-from pagar_bench.algorithms.core import EpisodeStats, ExpertBuffer, Learner, adam, make_vec_env
+from pagar_bench.algorithms.learner import Learner, adam
+from pagar_bench.algorithms.replay import OnlineCollector, OnlineReplay
+from pagar_bench.algorithms.rollout import make_vec_env
+from pagar_bench.algorithms.sb3_models import make_sac_model, make_soft_q_model
 from pagar_bench.errors import PagarBenchError
-from pagar_bench.networks import MiniGridFeaturesExtractor, policy_kwargs_for
-from pagar_bench.reward import ACTIVATIONS, ContinuousSoftQReward, LearnedReward, SoftQReward, make_reward
+from pagar_bench.reward import ACTIVATIONS, LearnedReward, make_reward
 from pagar_bench.tasks.spec import TaskSpec
-
+from pagar_bench.validation import check_config, setting
 
 #: choices of :attr:`IQLearnConfig.value_loss` and :attr:`IQLearnConfig.absorbing`
 VALUE_LOSSES = ("value", "v0", "value_expert")
@@ -203,28 +104,28 @@ class IQLearnConfig:
             ``train_freq`` steps and ``gradient_steps`` updates until it has this many.
     """
 
-    n_envs: int = 1
-    buffer_size: int = 100_000  # the authors' discrete runs keep 25k online transitions
+    n_envs: int = setting(1, low=1, high=256)
+    buffer_size: int = setting(100_000, low=1, high=2_000_000)  # the authors' discrete runs keep 25k
     learning_starts: int = 1280
-    batch_size: int = 32
-    train_freq: int = 1
-    gradient_steps: int = 1
-    lr: float = 1e-4
-    actor_lr: float = 3e-5
-    gamma: float = 0.99
-    alpha: float = 0.01
-    alpha_chi: float = 0.5
-    use_target: bool = True  # the authors' discrete runs: False (see the module docstring)
-    tau: float = 0.005
-    target_update_interval: int = 1
-    hidden: Sequence[int] | None = None
-    activation: str = "tanh"
-    reward_clip: float = 10.0
-    value_samples: int = 16
-    value_loss: str = "value"
-    chi2_rows: str = "all"
-    absorbing: str = "zero"
-    iteration_frames: int = 256  # not the authors': bookkeeping only (see the module docstring)
+    batch_size: int = setting(32, low=1, high=1 << 16)
+    train_freq: int = setting(1, low=1, high=10_000)
+    gradient_steps: int = setting(1, low=1, high=10_000)
+    lr: float = setting(1e-4, low=0.0, high=10.0)
+    actor_lr: float = setting(3e-5, low=0.0, high=10.0)
+    gamma: float = setting(0.99, low=0.0, high=1.0)
+    alpha: float = setting(0.01, positive=True)
+    alpha_chi: float = setting(0.5, positive=True)
+    use_target: bool = True  # the authors' discrete runs: False (docs/algorithms/iq_learn.md)
+    tau: float = setting(0.005, low=0.0, high=1.0)
+    target_update_interval: int = setting(1, low=1)
+    hidden: Sequence[int] | None = setting(None, layers=True)
+    activation: str = setting("tanh", choices=tuple(ACTIVATIONS))
+    reward_clip: float = setting(10.0, positive=True)
+    value_samples: int = setting(16, low=1, high=1024)
+    value_loss: str = setting("value", choices=VALUE_LOSSES)
+    chi2_rows: str = setting("all", choices=CHI2_ROWS)
+    absorbing: str = setting("zero", choices=ABSORBING)
+    iteration_frames: int = setting(256, low=1, high=1 << 20)  # not the authors': bookkeeping only
 
     @classmethod
     def for_task(cls, task: TaskSpec, preset: str = "fast", **overrides: Any) -> "IQLearnConfig":
@@ -260,28 +161,13 @@ class IQLearnConfig:
         return 1.0 - self.gamma if self.absorbing == "repeat" else 1.0
 
     def __post_init__(self) -> None:
-        for name in ("n_envs", "buffer_size", "batch_size", "train_freq", "target_update_interval",
-                     "value_samples", "iteration_frames"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-                raise PagarBenchError(f"IQLearnConfig.{name} must be a positive integer, got {value!r}")
-        if not isinstance(self.gradient_steps, int) or self.gradient_steps < 0:
-            raise PagarBenchError(f"IQLearnConfig.gradient_steps must be an integer >= 0, got {self.gradient_steps!r}")
-        for name in ("lr", "actor_lr", "alpha", "alpha_chi", "reward_clip"):
-            if not float(getattr(self, name)) > 0:
-                raise PagarBenchError(f"IQLearnConfig.{name} must be positive, got {getattr(self, name)!r}")
-        if not 0.0 <= self.gamma <= 1.0 or not 0.0 < self.tau <= 1.0:
-            raise PagarBenchError(
-                f"IQLearnConfig needs gamma in [0, 1] and tau in (0, 1], got {self.gamma}, {self.tau}")
-        for name, choices in (("value_loss", VALUE_LOSSES), ("absorbing", ABSORBING), ("chi2_rows", CHI2_ROWS)):
-            if getattr(self, name) not in choices:
-                raise PagarBenchError(f"IQLearnConfig.{name} must be one of {', '.join(choices)}, "
-                                      f"got {getattr(self, name)!r}")
+        # ranges and choices are declared on the fields (checked when a learner is built);
+        # here what a field alone cannot say
+        if not self.tau > 0:
+            raise PagarBenchError(f"IQLearnConfig.tau must be in (0, 1], got {self.tau!r}")
         if self.absorbing != "zero" and not self.gamma < 1.0:
             raise PagarBenchError(f"IQLearnConfig: absorbing={self.absorbing!r} needs gamma < 1 (an absorbing state "
                                   "earns its reward forever)")
-        if self.activation not in ACTIVATIONS:
-            raise PagarBenchError(f"unknown activation {self.activation!r}; choose one of {', '.join(ACTIVATIONS)}")
         if self.hidden is not None:
             # the CLI's --set hidden=256,256 arrives as a string
             sizes = self.hidden.split(",") if isinstance(self.hidden, str) else self.hidden
@@ -290,6 +176,7 @@ class IQLearnConfig:
             except (TypeError, ValueError):
                 raise PagarBenchError(
                     f"IQLearnConfig.hidden must be layer sizes like 256,256, got {self.hidden!r}") from None
+        check_config(self, "IQLearnConfig")
 
 
 # ---------------------------------------------------------------------------------------
@@ -363,36 +250,7 @@ def discrete_iq_loss(q_fn: Callable[[torch.Tensor], torch.Tensor],
 
 
 # ---------------------------------------------------------------------------------------
-# online replay
-
-
-class OnlineReplay:
-    """FIFO replay of the policy's own transitions (obs, action, next obs, terminated)."""
-
-    def __init__(self, capacity: int, obs_space: spaces.Box, action_shape: tuple[int, ...], action_dtype):
-        obs_dtype = torch.uint8 if obs_space.dtype == np.uint8 else torch.float32
-        self.obs = torch.zeros((capacity, *obs_space.shape), dtype=obs_dtype)
-        self.next_obs = torch.zeros_like(self.obs)
-        self.actions = torch.zeros((capacity, *action_shape), dtype=action_dtype)
-        self.terminated = torch.zeros(capacity, dtype=torch.bool)
-        self.capacity = capacity
-        self.pos = 0
-        self.size = 0
-
-    def add(self, obs: np.ndarray, actions: torch.Tensor, next_obs: np.ndarray, terminated: np.ndarray) -> None:
-        n = len(obs)
-        idx = (self.pos + torch.arange(n)) % self.capacity
-        self.obs[idx] = torch.as_tensor(obs).to(self.obs.dtype)
-        self.next_obs[idx] = torch.as_tensor(next_obs).to(self.obs.dtype)
-        self.actions[idx] = actions.to(self.actions.dtype).reshape(n, *self.actions.shape[1:])
-        self.terminated[idx] = torch.as_tensor(terminated)
-        self.pos = (self.pos + n) % self.capacity
-        self.size = min(self.size + n, self.capacity)
-
-    def sample(self, n: int, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        idx = torch.randint(self.size, (n,), generator=generator)
-        return {"obs": self.obs[idx], "actions": self.actions[idx], "next_obs": self.next_obs[idx],
-                "terminated": self.terminated[idx]}
+# the replay batch
 
 
 def concat_batches(expert: dict[str, torch.Tensor], online: dict[str, torch.Tensor]) -> tuple[dict, torch.Tensor]:
@@ -410,79 +268,10 @@ def update_target(net: nn.Module, target: nn.Module, tau: float) -> None:
     torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), tau)
 
 
-# ---------------------------------------------------------------------------------------
-# SB3 models running our networks
-
-
-class SoftQNetwork(QNetwork):
-    """SB3's DQN Q-network, acting by sampling softmax(Q/alpha) unless ``deterministic``."""
-
-    def __init__(self, *args: Any, alpha: float = 0.01, **kwargs: Any):
-        super().__init__(*args, **kwargs)
-        self.alpha = alpha
-
-    def _predict(self, observation: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
-        q = self(observation)
-        if deterministic:
-            return q.argmax(dim=1).reshape(-1)
-        # pi(a|s) = softmax(Q(s, .) / alpha)
-        return torch.multinomial(F.softmax(q / self.alpha, dim=1), 1).reshape(-1)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data["alpha"] = self.alpha
-        return data
-
-
-class SoftQPolicy(DQNPolicy):
-    """DQN policy over :class:`SoftQNetwork`: ``predict(deterministic=False)`` samples softmax(Q/alpha)."""
-
-    def __init__(self, *args: Any, alpha: float = 0.01, **kwargs: Any):
-        self._alpha = alpha  # read by make_q_net during DQNPolicy.__init__
-        super().__init__(*args, **kwargs)
-
-    def make_q_net(self) -> SoftQNetwork:
-        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
-        return SoftQNetwork(**net_args, alpha=self._alpha).to(self.device)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data["alpha"] = self._alpha
-        return data
-
-
-def _share_q(q_net: QNetwork, reward: SoftQReward) -> None:
-    """Make SB3's Q-network run the reward's encoder and head (the same module objects)."""
-    if isinstance(q_net.features_extractor, MiniGridFeaturesExtractor):
-        q_net.features_extractor.encoder = reward.encoder
-    elif any(True for _ in reward.encoder.parameters()):
-        raise PagarBenchError("IQ-Learn: the reward's encoder has weights SB3's features extractor cannot share")
-    q_net.q_net = reward.q_net
-
-
-def make_soft_q_model(venv, reward: SoftQReward, target: SoftQReward, alpha: float) -> DQN:
-    """An SB3 ``DQN`` whose Q-network (and target) are the reward's (and target's) modules."""
-    kwargs = policy_kwargs_for(venv.observation_space, "DQN")
-    kwargs.update(alpha=alpha, net_arch=list(reward.hidden), activation_fn=ACTIVATIONS[reward.activation])
-    model = DQN(SoftQPolicy, venv, buffer_size=1, learning_starts=0, gamma=reward.gamma, policy_kwargs=kwargs,
-                device="cpu", verbose=0)
-    _share_q(model.policy.q_net, reward)
-    _share_q(model.policy.q_net_target, target)
-    return model
-
-
-def make_sac_model(venv, reward: ContinuousSoftQReward, target: ContinuousSoftQReward) -> SAC:
-    """An SB3 ``SAC`` whose actor and (single) critic are the reward's modules."""
-    hidden = list(reward.hidden)
-    kwargs = dict(net_arch={"pi": hidden, "qf": hidden}, activation_fn=ACTIVATIONS[reward.activation], n_critics=1)
-    model = SAC("MlpPolicy", venv, buffer_size=1, learning_starts=0, gamma=reward.gamma, policy_kwargs=kwargs,
-                device="cpu", verbose=0)
-    actor = model.policy.actor
-    actor.latent_pi, actor.mu, actor.log_std = reward.actor.latent_pi, reward.actor.mu, reward.actor.log_std
-    for critic, source in ((model.policy.critic, reward), (model.policy.critic_target, target)):
-        critic.qf0 = source.q_net
-        critic.q_networks[0] = source.q_net
-    return model
+@torch.no_grad()
+def update_target(net: nn.Module, target: nn.Module, tau: float) -> None:
+    """theta' <- tau theta + (1 - tau) theta' (a hard copy when tau = 1)."""
+    torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), tau)
 
 
 # ---------------------------------------------------------------------------------------
@@ -505,7 +294,7 @@ class IQLearn(Learner):
     def default_config(cls, task: TaskSpec) -> IQLearnConfig:
         return IQLearnConfig.for_task(task)
 
-    def _setup(self) -> None:
+    def _build(self) -> None:
         c = self.config
         self.venv = make_vec_env(self.task, c.n_envs, self.seed)
         obs_space, act_space = self.venv.observation_space, self.venv.action_space
@@ -529,16 +318,11 @@ class IQLearn(Learner):
             self.critic_optimizer = adam(critic_params, lr=c.lr)
             self.actor_optimizer = adam(self.q.actor.parameters(), lr=c.actor_lr)
             self.replay = OnlineReplay(c.buffer_size, obs_space, (int(np.prod(act_space.shape)),), torch.float32)
-        self.expert = ExpertBuffer(self.demos) if self.demos is not None else None
         if self.expert is not None and not self.discrete:
             # the critic and actor work on actions in [-1, 1]
             self.expert.actions = self.q.normalise_actions(self.expert.actions)
-        self.obs = self.venv.reset()
-        self.env_frames = 0
+        self.collector = OnlineCollector(self.venv, self.replay, self._act)
         self.updates = 0
-        self.stats = EpisodeStats()
-        self._ep_return = np.zeros(c.n_envs)
-        self._no_termination = np.zeros(c.n_envs, dtype=bool)
 
     # -- acting ------------------------------------------------------------------------
 
@@ -564,25 +348,6 @@ class IQLearn(Learner):
             self.warn("actions_nonfinite")
             actions = torch.nan_to_num(actions, nan=0.0)
         return actions, self.q.env_actions(actions).numpy()
-
-    def _step(self) -> None:
-        actions, env_actions = self._act(self.obs)
-        new_obs, rewards, dones, infos = self.venv.step(env_actions)
-        self._ep_return += rewards
-        next_obs, terminated = new_obs, self._no_termination
-        if dones.any():
-            # s' of a finished episode is its final observation, not the next episode's first
-            next_obs, terminated = new_obs.copy(), np.zeros(self.config.n_envs, dtype=bool)
-            for i in np.flatnonzero(dones):
-                info = infos[i]
-                next_obs[i] = info["terminal_observation"]
-                terminated[i] = not info.get("TimeLimit.truncated", False)
-                self.stats.returns.append(float(self._ep_return[i]))
-                self.stats.successes.append(bool(info.get("is_success", False)))
-                self._ep_return[i] = 0.0
-        self.replay.add(self.obs, actions, next_obs, terminated)
-        self.obs = new_obs
-        self.env_frames += self.config.n_envs
 
     # -- learning ----------------------------------------------------------------------
 
@@ -632,22 +397,19 @@ class IQLearn(Learner):
     def _iteration(self) -> dict[str, float]:
         c = self.config
         terms: dict[str, torch.Tensor] = {}
-        start = self.env_frames
+        start = self.collector.frames
         # rounds of (train_freq steps, gradient_steps updates), as many as make iteration_frames:
         # the base class's per-iteration work (weight checks, metrics) is then paid once per
         # iteration, not once per env step
-        while self.env_frames - start < c.iteration_frames:
+        while self.collector.frames - start < c.iteration_frames:
             for _ in range(c.train_freq):
-                self._step()
+                self.collector.step()
             if self.replay.size >= c.learning_starts:
                 for _ in range(c.gradient_steps):
                     terms = self._update()
         metrics = {f"reward/{k}": float(v.detach()) for k, v in terms.items()}
-        metrics.update(self.stats.drain())
+        metrics.update(self.collector.stats.drain())
         return metrics
-
-    def _frame_counts(self) -> tuple[int, int]:
-        return self.env_frames, self.env_frames
 
     # -- interface ---------------------------------------------------------------------
 
@@ -659,6 +421,10 @@ class IQLearn(Learner):
     def policy(self):
         return self.model
 
+    @property
+    def agents(self):
+        return (self.collector,)
+
     def _modules(self) -> dict[str, nn.Module]:
         return {"q": self.q, "q_target": self.q_target}
 
@@ -667,9 +433,6 @@ class IQLearn(Learner):
         if not self.discrete:
             opts["actor"] = self.actor_optimizer
         return opts
-
-    def _restore_frame_counts(self, frames: int, protagonist_frames: int) -> None:
-        self.env_frames = frames
 
     def _extra_state(self) -> dict[str, Any]:
         return {"updates": self.updates}
@@ -682,23 +445,7 @@ class IQLearn(Learner):
 
     def _extra_tensors(self) -> dict[str, torch.Tensor]:
         # checkpoints only: the online replay (its filled part) and where it writes next
-        r = self.replay
-        return {"replay/obs": r.obs[:r.size], "replay/next_obs": r.next_obs[:r.size],
-                "replay/actions": r.actions[:r.size], "replay/terminated": r.terminated[:r.size],
-                "replay/pos": torch.tensor(r.pos, dtype=torch.int64)}
+        return self.replay.tensors()
 
     def _load_extra_tensors(self, tensors: dict[str, torch.Tensor]) -> None:
-        r = self.replay
-        if not tensors:
-            return
-        n = tensors["replay/obs"].shape[0]
-        pos = int(tensors["replay/pos"])
-        if n > r.capacity or not 0 <= pos < r.capacity or (n < r.capacity and pos != n % r.capacity):
-            raise ValueError(f"replay of {n} transitions at position {pos} does not fit a capacity of {r.capacity}")
-        for name in ("obs", "next_obs", "actions", "terminated"):
-            value, like = tensors[f"replay/{name}"], getattr(r, name)
-            if value.dtype != like.dtype or tuple(value.shape) != (n, *like.shape[1:]):
-                raise ValueError(f"replay/{name} has shape {tuple(value.shape)} ({value.dtype}), "
-                                 f"expected {(n, *like.shape[1:])} ({like.dtype})")
-            like[:n] = value
-        r.size, r.pos = n, pos
+        self.replay.load_tensors(tensors)

@@ -1,41 +1,39 @@
-"""A learner's state beyond its weights, on disk without pickle; and the check of ``learner.json``.
+"""A learner on disk, without pickle: ``learner.json``, ``weights.safetensors``, ``reward/``.
 
 ``torch.save(optimizer.state_dict())`` is a pickle, and so is SB3's ``.zip``; neither may
 reach a user. What a learner needs to continue training exactly is written instead as
-tensors (safetensors) and JSON scalars:
-
-- optimiser state (Adam's moments and step counts): each optimiser's ``state_dict()``
-  split into its tensors, keyed ``"{optimizer}/{param index}/{name}"``, and its non-tensor
-  entries (JSON). The hyper-parameters (``param_groups``) are *not* read back: they
-  come from the learner's config, so a file cannot set a learning rate the config does
-  not say;
-- RNG streams: torch's global generator, the learner's own ``torch.Generator`` and
-  numpy's global MT19937 (keys as a tensor, position and Gaussian cache as JSON). Python's
-  ``random`` is not used by any learner.
-
-Everything read back is checked first: names, shapes against the parameters they belong
-to, dtypes, finiteness; a bad file raises :class:`CorruptFileError` and changes nothing.
-
-:func:`check_learner_meta` validates a ``learner.json`` (types, ranges, the config's
-fields through :mod:`pagar_bench.validation`) before any learner is built from it.
+tensors (safetensors) and JSON scalars: the weights of its networks, each optimiser's state
+(Adam's moments and step counts; the hyper-parameters come from the config, never from the
+file), its RNG streams (torch's global generator, the learner's own and numpy's global
+MT19937) and what the method keeps besides (multipliers, duals, replay). Everything read back
+is checked first; a bad file raises :class:`CorruptFileError` and changes nothing. The file
+format and its checks: ``docs/reliability.md``.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from safetensors.torch import save_file
 
-from pagar_bench.errors import CorruptFileError, PagarBenchError
-from pagar_bench.validation import check_config_values, check_int, is_int, is_number
+from pagar_bench.algorithms import ALGORITHMS, learner_class
+from pagar_bench.demos import Demonstrations
+from pagar_bench.errors import CorruptFileError, PagarBenchError, UntrustedFileError
+from pagar_bench.files import atomic_dir, load_json_limited, read_safetensors
+from pagar_bench.reward import PICKLE_SUFFIXES, LearnedReward
+from pagar_bench.spaces import check_matches, describe as describe_space
+from pagar_bench.tasks.seeds import MAX_RUN_SEED
+from pagar_bench.validation import MAX_FRAMES, check_config_values, check_int, is_int, is_number
 
 LEARNER_FORMAT = "pagar-bench-learner"
 LEARNER_FORMAT_VERSION = 1
-MAX_RUN_SEED = 9_999  # tasks.seeds reserves 100k episode seeds per run in a 1e9 range
-MAX_FRAMES = 10**13
 
 _META_REQUIRED: dict[str, type | tuple[type, ...]] = {
     "format": str, "format_version": int, "algo": str, "task": str, "seed": int, "config": dict,
@@ -173,8 +171,6 @@ def check_learner_meta(meta: Any, path: Path) -> dict[str, Any]:
     types, out-of-range counters or config values, and :class:`PagarBenchError` (unknown
     algorithm, newer format) where the fix is the user's.
     """
-    from pagar_bench.algorithms import ALGORITHMS, learner_class
-
     if not isinstance(meta, dict) or meta.get("format") != LEARNER_FORMAT:
         raise CorruptFileError(f"{path} is not a pagar-bench learner record (format tag {LEARNER_FORMAT!r})")
     unknown = sorted(set(meta) - set(_META_REQUIRED) - set(_META_OPTIONAL))
@@ -205,3 +201,123 @@ def check_learner_meta(meta: Any, path: Path) -> dict[str, Any]:
     except PagarBenchError as e:
         raise CorruptFileError(str(e)) from None
     return config
+
+
+# ---------------------------------------------------------------------------------------
+# the learner
+
+
+def save_learner(learner: Any, directory: str | os.PathLike, *, training_state: bool = False) -> Path:
+    """Write ``learner`` (a :class:`pagar_bench.algorithms.learner.Learner`) into ``directory``
+    atomically (see :meth:`Learner.save`)."""
+    target = Path(directory)
+    obs_space, act_space = learner.task_spaces()
+    with atomic_dir(target) as tmp:
+        learner.reward.save(tmp / "reward")
+        # clone: SB3 shares the features extractor between actor and critic, safetensors
+        # refuses aliased tensors
+        tensors = {f"{name}.{k}": v.detach().cpu().clone().contiguous()
+                   for name, module in learner._modules().items() for k, v in module.state_dict().items()}
+        opt_tensors, opt_meta = optimizer_state(learner._optimizers())
+        tensors.update({f"optimizer:{k}": v for k, v in opt_tensors.items()})
+        save_file(tensors, str(tmp / "weights.safetensors"))
+        meta = {
+            "format": LEARNER_FORMAT,
+            "format_version": LEARNER_FORMAT_VERSION,
+            "algo": learner.algo,
+            "task": learner.task.id,
+            "seed": learner.seed,
+            "config": dataclasses.asdict(learner.config),
+            "frames": learner.frames,
+            "protagonist_frames": learner.protagonist_frames,
+            "iterations": learner.iterations,
+            "state": learner._extra_state(),
+            "optimizers": opt_meta,
+            "training_state": training_state,
+            "observation_space": describe_space(obs_space),
+            "action_space": describe_space(act_space),
+        }
+        if training_state:
+            extra, meta["rng"] = rng_state(learner.generator)
+            extra.update({f"extra/{k}": v.detach().cpu().contiguous() for k, v in learner._extra_tensors().items()})
+            save_file(extra, str(tmp / "training_state.safetensors"))
+        (tmp / "learner.json").write_text(json.dumps(meta, indent=2, sort_keys=True, allow_nan=False))
+    return target
+
+
+def load_learner(directory: str | os.PathLike, demos: Demonstrations | int | None = None,
+                 expected: type | None = None) -> Any:
+    """Rebuild the learner saved in ``directory`` (see :meth:`Learner.load`); with ``expected``,
+    refuse one that is not of that class."""
+    d = Path(directory)
+    if d.is_file():
+        if d.suffix.lower() in PICKLE_SUFFIXES:
+            raise UntrustedFileError(f"{d}: pickled files (torch.save, SB3 .zip) are never loaded (unpickling "
+                                     "can run arbitrary code); ask for the directory Learner.save wrote")
+        raise PagarBenchError(f"{d} is a file; a saved learner is a directory holding learner.json")
+    meta_path = d / "learner.json"
+    if not meta_path.is_file():
+        pickled = sorted(p.name for p in d.iterdir() if p.suffix.lower() in PICKLE_SUFFIXES) if d.is_dir() else []
+        if pickled:
+            raise UntrustedFileError(f"{d} holds {pickled[0]} but no learner.json: pickled files are never "
+                                     "loaded (unpickling can run arbitrary code); save the learner with learner.save")
+        raise PagarBenchError(f"no learner at {d} (missing learner.json); save one with learner.save(dir)")
+    meta = load_json_limited(meta_path)
+    config_values = check_learner_meta(meta, meta_path)
+    klass = learner_class(meta["algo"])
+    if expected is not None and not issubclass(klass, expected):
+        raise PagarBenchError(f"{meta_path} holds a {meta['algo']} learner, not a {expected.__name__}; use Learner.load")
+    try:
+        learner = klass(meta["task"], demos, seed=meta["seed"], config=klass.Config(**config_values))
+    except PagarBenchError:
+        raise
+    except (TypeError, ValueError, KeyError, IndexError, OverflowError, RuntimeError) as e:
+        raise CorruptFileError(f"{meta_path}: no learner can be built from it ({type(e).__name__}: "
+                               f"{str(e)[:200]})") from None
+    obs_space, act_space = learner.task_spaces()
+    check_matches(meta["observation_space"], obs_space, f"{meta_path}: observation space vs {learner.task.id}")
+    check_matches(meta["action_space"], act_space, f"{meta_path}: action space vs {learner.task.id}")
+    weights = d / "weights.safetensors"
+    tensors = _read_weights(weights)
+    modules = learner._modules()
+    stray = [k for k in tensors if not k.startswith("optimizer:") and k.split(".", 1)[0] not in modules]
+    if stray:
+        raise CorruptFileError(f"{weights}: tensors of no module of the learner ({', '.join(stray[:3])})")
+    for name, module in modules.items():
+        prefix = f"{name}."
+        state = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+        try:
+            module.load_state_dict(state, strict=True)
+        except RuntimeError as e:
+            raise CorruptFileError(f"{d}: weights of '{name}' do not fit the architecture ({str(e)[:200]})") from None
+    if "optimizers" in meta:
+        opt_tensors = {k[len("optimizer:"):]: v for k, v in tensors.items() if k.startswith("optimizer:")}
+        load_optimizer_state(learner._optimizers(), opt_tensors, meta["optimizers"], str(weights))
+    saved_reward = LearnedReward.load(d / "reward")
+    try:
+        learner.reward.load_state_dict(saved_reward.state_dict(), strict=True)
+    except RuntimeError as e:
+        raise CorruptFileError(f"{d / 'reward'} does not fit the learner's reward ({str(e)[:200]})") from None
+    try:
+        learner._load_extra_state(meta["state"])
+    except (TypeError, ValueError, KeyError, IndexError, AttributeError, OverflowError) as e:
+        raise CorruptFileError(f"{meta_path}: 'state' is malformed ({type(e).__name__}: {str(e)[:200]})") from None
+    if meta.get("training_state"):
+        extra = _read_weights(d / "training_state.safetensors")
+        restore_rng_state(learner.generator, extra, meta.get("rng"), str(d / "training_state.safetensors"))
+        try:
+            learner._load_extra_tensors({k[len("extra/"):]: v for k, v in extra.items() if k.startswith("extra/")})
+        except (TypeError, ValueError, KeyError, IndexError, RuntimeError) as e:
+            raise CorruptFileError(f"{d / 'training_state.safetensors'}: malformed ({str(e)[:200]})") from None
+    learner.iterations = meta["iterations"]
+    # the agents count on from here: training after load neither loses nor recounts frames
+    learner._restore_frame_counts(meta["frames"], meta["protagonist_frames"])
+    learner.check_finite("in the saved weights")
+    return learner
+
+
+def _read_weights(path: Path) -> dict[str, torch.Tensor]:
+    """The tensors of a learner's safetensors file; anything else (a pickle, a truncated file) is refused unread."""
+    if not path.is_file():
+        raise CorruptFileError(f"{path} is missing; save the learner again")
+    return read_safetensors(path, fix="save the learner again")
