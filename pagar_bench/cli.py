@@ -229,14 +229,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_stats(args: argparse.Namespace) -> int:
-    from pagar_bench import stats
-    from pagar_bench.publish import load_records, runs_folder
+    from pagar_bench.leaderboard import analyse
+    from pagar_bench.report import format_report
+    from pagar_bench.store import load_records, runs_folder
 
     records, problems = load_records(runs_folder(args.results))
     for problem in problems:
         print(f"skipped {problem}", file=sys.stderr)
-    boards = stats.analyse(records, reps=args.reps, seed=args.seed)
-    print(json.dumps(boards, indent=1, sort_keys=True) if args.json else stats.format_report(boards))
+    boards = analyse(records, reps=args.reps, seed=args.seed)
+    print(json.dumps(boards, indent=1, sort_keys=True) if args.json else format_report(boards))
     return 0
 
 
@@ -251,7 +252,8 @@ def _cmd_publish(args: argparse.Namespace) -> int:
 
 
 def _cmd_submit(args: argparse.Namespace) -> int:
-    from pagar_bench.publish import PUBLISH_COMMAND, publish, submit
+    from pagar_bench.publish import publish
+    from pagar_bench.store import PUBLISH_COMMAND, submit
 
     added, present, boards = submit(args.results, args.into)
     print(f"{len(added)} run(s) added to {args.into}/runs" + (f", {len(present)} already there" if present else ""))

@@ -73,7 +73,9 @@ from typing import Any, Callable, Iterator, Sequence
 from pagar_bench.errors import CorruptFileError, PagarBenchError
 from pagar_bench.files import atomic_dir, exclusive_lock, load_json_limited, write_json_atomic
 from pagar_bench.protocol import Cell, SweepConfig, describe_diff, grid, learner_diff, record_diff
+from pagar_bench.publish import publish
 from pagar_bench.records import InvalidRunError, load_run, record_cell_name, validate_run
+from pagar_bench.store import is_published
 
 
 @dataclass
@@ -429,8 +431,6 @@ def _publish_now(root: Path, out: str, say: Callable[[str], None]) -> None:
     leaderboard (to be committed) as soon as it lands; a failure to publish is said, and the
     sweep goes on (its records are safe in ``root/runs`` either way). Publishing waits for a
     publish or submit by hand into ``out`` to finish (their lock), and says so."""
-    from pagar_bench.publish import publish
-
     try:
         publish(root, out, warn=say)
     except (PagarBenchError, OSError, ValueError) as e:
@@ -438,8 +438,6 @@ def _publish_now(root: Path, out: str, say: Callable[[str], None]) -> None:
 
 
 def _is_published(root: Path, out: str) -> bool:
-    from pagar_bench.publish import is_published
-
     try:
         return is_published(root, out)
     except (PagarBenchError, OSError, ValueError):

@@ -116,20 +116,22 @@ def table_leaderboard() -> str:
     if not path.is_file():
         return ("_Nothing published yet: `bash scripts/leaderboard_smoke.sh` runs the first small sweep and "
                 "publishes it into `leaderboards/`._")
-    from pagar_bench import publish, stats
+    from pagar_bench.leaderboard import short_task
+    from pagar_bench.plots import board_slug
+    from pagar_bench.report import claims_markdown, md_escape, ranking_summary
 
     data = json.loads(path.read_text())
-    parts = [f"**{stats.md_escape(suite)}**: {stats.md_escape(line)}\n" for suite, line in data.get("progress", {}).items()]
+    parts = [f"**{md_escape(suite)}**: {md_escape(line)}\n" for suite, line in data.get("progress", {}).items()]
     for board in data["boards"]:
-        tasks = ", ".join(stats.short_task(t) for t in board["tasks"])
-        parts += stats.ranking_summary(board, f"**{stats.md_escape(board['title'])}** ({stats.md_escape(tasks)}; "
-                                              f"[full leaderboard](leaderboards/{board['suite']}.md)):")
+        tasks = ", ".join(short_task(t) for t in board["tasks"])
+        parts += ranking_summary(board, f"**{md_escape(board['title'])}** ({md_escape(tasks)}; "
+                                        f"[full leaderboard](leaderboards/{board['suite']}.md)):")
     for board in data["boards"]:  # the paper's Figure 2 view of our runs
-        plot = f"plots/{publish.board_slug(board)}-tasks.png"
+        plot = f"plots/{board_slug(board)}-tasks.png"
         if board["suite"] == "minigrid" and board["quality"] == "optimal" and (ROOT / "leaderboards" / plot).is_file():
-            parts += [f"![{stats.md_escape(board['title'])}: held-out success against protagonist frames, each task]"
+            parts += [f"![{md_escape(board['title'])}: held-out success against protagonist frames, each task]"
                       f"(leaderboards/{plot})", ""]
-    claims = stats.claims_markdown([b for b in data["boards"] if b["suite"] == "minigrid"], heading="####")
+    claims = claims_markdown([b for b in data["boards"] if b["suite"] == "minigrid"], heading="####")
     if claims:
         parts += [claims, ""]
     return "\n".join(parts) + (f"\nFrom {data['runs']} run records in `leaderboards/runs/`, by `{data['command']}`; "

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from pagar_bench.publish import publish, submit
+from pagar_bench.publish import publish
+from pagar_bench.store import submit
 from synthetic_runs import make_record
 
 XSS = "<script>alert(1)</script>"

@@ -3,7 +3,8 @@
 Building a wheel here would cost a build per test run; instead the tables are checked
 against the tree: every folder holding a module or a data file is a listed package
 (setuptools warns and drops the folder otherwise), and every data file matches one of its
-package's package-data globs (the expert weights, the run schema, the reference returns).
+package's package-data globs (the expert weights, the run schema, the reference returns, the web page's
+templates).
 """
 
 from __future__ import annotations
@@ -58,5 +59,6 @@ def test_every_data_file_matches_its_package_data():
     assert not unshipped, f"data files no package-data glob ships: {unshipped}"
     # the files the package reads at run time are among them
     for needed in ("pagar_bench/experts/weights/hopper.safetensors", "pagar_bench/schemas/run.schema.json",
-                   "tasks/reference_returns.json"):
+                   "tasks/reference_returns.json", "pagar_bench/templates/index.html",
+                   "pagar_bench/templates/page.css", "pagar_bench/templates/page.js"):
         assert (ROOT / needed).is_file()

@@ -6,11 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from pagar_bench import stats
+from pagar_bench import report
 from pagar_bench.cli import main
 from pagar_bench.files import write_json_atomic
-from pagar_bench.publish import publish, submit
+from pagar_bench.publish import publish
 from pagar_bench.records import InvalidRunError, cell_name
+from pagar_bench.store import submit
 from synthetic_runs import make_record
 
 REPS = 100
@@ -109,11 +110,11 @@ def test_one_cell_at_two_budgets_is_two_runs_of_two_suites(tmp_path):
     page = (out / "index.html").read_text()
     assert 'id="claims-minigrid-10demos"' in page and "pagar-gail &gt; gail" in page
     # each board's section says what its suite is, as the suite's Markdown page does
-    from pagar_bench.publish import suite_about
+    from pagar_bench.report import suite_about
 
     for suite in ("minigrid", "minigrid-small"):
         assert f"<p>{html.escape(suite_about(suite))}</p>" in page
-        assert f"\n\n{stats.md_escape(suite_about(suite))}\n\n" in (out / f"{suite}.md").read_text()
+        assert f"\n\n{report.md_escape(suite_about(suite))}\n\n" in (out / f"{suite}.md").read_text()
     assert suite_about("minigrid").startswith("The paper's Figure 2 tasks") and suite_about("minigrid").endswith(".")
     # the IQ-Learn caveat once per board on the page, under the claim
     from pagar_bench.tasks.suites import IQ_LEARN_CAVEAT
@@ -270,7 +271,7 @@ def test_cli_stats_prints_the_tables_and_json(tmp_path, capsys):
 def test_a_suite_counts_the_cells_of_its_grid_only():
     """"N of the M runs of the suite's grid": runs of the suite's board that are not cells of its
     grid (another seed, algorithm or demonstration count) are published, not counted."""
-    from pagar_bench.publish import _grid_suite, suite_progress
+    from pagar_bench.report import _grid_suite, suite_progress
 
     assert _grid_suite(make_record("PAGAR/DoorKey-6x6-v0", "gail", 2, frames=300_000)) == "minigrid-small"
     assert _grid_suite(make_record("PAGAR/DoorKey-6x6-v0", "gail", 12, frames=300_000)) is None  # seeds 0-2
@@ -316,7 +317,7 @@ def test_bad_reps_are_refused_before_anything_is_copied(tmp_path):
 
 
 def test_the_index_names_the_records_made_from_uncommitted_code():
-    from pagar_bench.publish import index_markdown, provenance_text
+    from pagar_bench.report import index_markdown, provenance_text
 
     clean = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=300_000)
     dirty = {**make_record("PAGAR/DoorKey-6x6-v0", "gail", 1, frames=300_000), "git_dirty": True}
@@ -332,7 +333,7 @@ def test_the_index_names_the_records_made_from_uncommitted_code():
 def test_a_writer_waits_for_another_publish_into_the_same_folder(tmp_path, writer):
     import threading
 
-    from pagar_bench.publish import output_lock
+    from pagar_bench.store import output_lock
 
     out = tmp_path / "leaderboards"
     results = _results(tmp_path / "sweep", _grid(seeds=[0]))

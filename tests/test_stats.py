@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from rliable import library, metrics
 
-from pagar_bench import stats
+from pagar_bench import leaderboard, report, stats
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.protocol import record_placement, record_suite
 from synthetic_runs import make_record
@@ -121,7 +121,7 @@ def _board_records():
 
 
 def test_board_ranks_by_iqm_counts_acceptable_runs_and_keeps_the_frame_columns():
-    boards = stats.analyse(_board_records(), reps=REPS)
+    boards = leaderboard.analyse(_board_records(), reps=REPS)
     assert [(b["suite"], b["demos"]) for b in boards] == [("minigrid-small", 10)]
     board = boards[0]
     top, second = board["entries"]
@@ -149,19 +149,19 @@ def test_board_ranks_by_iqm_counts_acceptable_runs_and_keeps_the_frame_columns()
 def test_uneven_seed_counts_use_the_lowest_seeds_on_every_task_and_say_how_many_were_left_out():
     records = [r for r in _board_records() if not (r["algo"] == "gail" and r["seed"] == 3
                                                    and r["task"] == "PAGAR/DoorKey-6x6-v0")]
-    gail = next(e for e in stats.analyse(records, reps=REPS)[0]["entries"] if e["algo"] == "gail")
+    gail = next(e for e in leaderboard.analyse(records, reps=REPS)[0]["entries"] if e["algo"] == "gail")
     assert (gail["runs_per_task"], gail["runs"], gail["left_out"], gail["seeds"]) == (3, 6, 1, "0-2")
-    assert stats.leaderboard_rows({"entries": [gail]})[0][-1] == "0-2 (3 per task; +1 on some tasks, not in this ranking)"
+    assert report.leaderboard_rows({"entries": [gail]})[0][-1] == "0-2 (3 per task; +1 on some tasks, not in this ranking)"
     # the per-task table counts every run of a task, the one the ranking leaves out included
-    board = stats.analyse(records, reps=REPS)[0]
+    board = leaderboard.analyse(records, reps=REPS)[0]
     per_task = {(r["task"], r["algo"]): r for r in board["per_task"]}
     s9n1 = per_task[("PAGAR/SimpleCrossingS9N1-v0", "gail")]
     assert (s9n1["runs"], per_task[("PAGAR/DoorKey-6x6-v0", "gail")]["runs"]) == (4, 3)
     assert s9n1["success"][0] == pytest.approx(np.mean([0.25 * s for s in range(4)]))
     # and a task's row does not depend on the other tasks' runs: the same as on a board of it alone
-    alone = stats.analyse([r for r in records if r["task"] == "PAGAR/SimpleCrossingS9N1-v0"], reps=REPS)[0]
+    alone = leaderboard.analyse([r for r in records if r["task"] == "PAGAR/SimpleCrossingS9N1-v0"], reps=REPS)[0]
     assert next(r for r in alone["per_task"] if r["algo"] == "gail") == s9n1
-    assert stats.PER_TASK_TITLE + ":" in stats.board_markdown(board)
+    assert report.PER_TASK_TITLE + ":" in report.board_markdown(board)
 
 
 def test_a_task_with_fewer_runs_so_far_waits_beside_the_ranking_until_it_holds_as_much():
@@ -169,7 +169,7 @@ def test_a_task_with_fewer_runs_so_far_waits_beside_the_ranking_until_it_holds_a
 
     def board(s9n1_seeds):
         records = [r for r in _board_records() if r["algo"] != "vail" and (r["task"] != s9n1 or r["seed"] < s9n1_seeds)]
-        return stats.analyse(records, reps=REPS)[0]
+        return leaderboard.analyse(records, reps=REPS)[0]
 
     # a sweep under way: 4 seeds of DoorKey against 1 of S9N1 a side. Ranking over both would
     # hold 2 x (1 + 1) runs, over DoorKey alone 4 + 4: DoorKey it is, S9N1 beside it
@@ -182,17 +182,17 @@ def test_a_task_with_fewer_runs_so_far_waits_beside_the_ranking_until_it_holds_a
     # a task not ranked yet still gets its learning curves
     assert early["task_curves"][s9n1]["gail"]["runs"] == 1 and len(early["task_curves"]) == 2
     assert {(r["task"], r["algo"], r["runs"]) for r in early["per_task"]} >= {(s9n1, "gail", 1), (s9n1, "pagar-gail", 1)}
-    text = stats.board_markdown(early)
+    text = report.board_markdown(early)
     assert "Not in the ranking yet" in text and "SimpleCrossingS9N1-v0 (runs so far: gail 1, pagar-gail 1)" in text
     # at 2 seeds both ways hold 8 runs: the tie goes to more tasks
     later = board(2)
     assert later["tasks"] == ["PAGAR/DoorKey-6x6-v0", s9n1] and later["partial_tasks"] == []
-    assert [e["runs_per_task"] for e in later["entries"]] == [2, 2] and "Not in the ranking" not in stats.board_markdown(later)
+    assert [e["runs_per_task"] for e in later["entries"]] == [2, 2] and "Not in the ranking" not in report.board_markdown(later)
 
 
 def test_runs_off_a_suite_budget_go_to_the_custom_board_and_boards_split_by_demos():
     records = [make_record(seed=s, frames=1000, demos=d) for s in range(2) for d in (1, 10)]
-    boards = stats.analyse(records, reps=REPS)
+    boards = leaderboard.analyse(records, reps=REPS)
     assert [(b["suite"], b["demos"], b["title"]) for b in boards] == [
         ("custom", 1, "custom, 1 demonstration"), ("custom", 10, "custom, 10 demonstrations")]
 
@@ -201,9 +201,9 @@ def test_runs_off_a_suite_budget_go_to_the_custom_board_and_boards_split_by_demo
                                     {"eval_deterministic": True}, {"demo_seed": 3}, {"overrides": {"lr": 0.01}}])
 def test_a_run_at_a_suites_budget_but_not_with_its_settings_is_ranked_on_the_custom_board(change):
     base = make_record("PAGAR/DoorKey-6x6-v0", "gail", 0, frames=600_000)
-    assert stats.board_key(base) == ("minigrid", 10, "optimal")
+    assert leaderboard.board_key(base) == ("minigrid", 10, "optimal")
     other = {**base, "run": {**base["run"], **change}}
-    assert stats.board_key(other) == ("custom", 10, "optimal")
+    assert leaderboard.board_key(other) == ("custom", 10, "optimal")
 
 
 def test_a_custom_runs_placement_says_why_it_is_not_the_suites():
@@ -227,7 +227,7 @@ def test_what_does_not_change_a_runs_protocol_keeps_it_on_the_suites_board():
     assert record_suite({**base, "algo": "bc", "run": {**bare, "algo": "bc"}}) == "minigrid"
     # no sweep cell has 0 demonstrations: a board of its own, not a crash
     zero = {**base, "run": {**base["run"], "demos": 0}, "demos": {**base["demos"], "episodes": 0}}
-    assert stats.board_key(zero) == ("custom", 0, "optimal")
+    assert leaderboard.board_key(zero) == ("custom", 0, "optimal")
 
 
 def test_a_run_made_with_other_learner_settings_than_the_suites_is_ranked_on_the_custom_board():
@@ -247,13 +247,13 @@ def test_a_run_made_with_other_learner_settings_than_the_suites_is_ranked_on_the
 
 
 def test_same_records_same_report_byte_for_byte():
-    a = stats.format_report(stats.analyse(_board_records(), reps=REPS))
-    b = stats.format_report(stats.analyse(list(reversed(_board_records())), reps=REPS))
+    a = report.format_report(leaderboard.analyse(_board_records(), reps=REPS))
+    b = report.format_report(leaderboard.analyse(list(reversed(_board_records())), reps=REPS))
     assert a == b and "| 1 | pagar-gail | 8/8 = 1.00" in a
 
 
 def test_markdown_cells_escape_html_and_pipes():
-    assert stats.md_escape("<script>alert(1)</script>|x") == "&lt;script&gt;alert(1)&lt;/script&gt;&#124;x"
+    assert report.md_escape("<script>alert(1)</script>|x") == "&lt;script&gt;alert(1)&lt;/script&gt;&#124;x"
 
 
 def _claim_board(seeds, cand_success, base_success, algos=("pagar-gail", "gail"),
@@ -262,7 +262,7 @@ def _claim_board(seeds, cand_success, base_success, algos=("pagar-gail", "gail")
                            success=(cand_success if a.startswith("pagar") else base_success)[s % 5],
                            protagonist_share=0.5 if a.startswith("pagar") else 1.0)
                for a in algos for s in seeds for task, frames in tasks]
-    boards = stats.analyse(records, reps=REPS)
+    boards = leaderboard.analyse(records, reps=REPS)
     assert [b["suite"] for b in boards] == ["minigrid"]
     # the row over every task the claim has runs on (the last of each claim's rows)
     return {**{(c["candidate"], c["baseline"]): c for c in boards[0]["claims"]}, "rows": boards[0]["claims"]}
@@ -294,33 +294,33 @@ def test_the_papers_claims_are_checked_with_the_probability_of_improvement():
     assert level[("pagar-gail", "gail")]["verdict"].startswith("equal env frames: final inconclusive, sooner inconclusive")
     few = _claim_board(range(3), [0.9, 0.95, 1.0, 0, 0], [0.3, 0.4, 0.2, 0, 0])
     assert few[("pagar-gail", "gail")]["verdict"] == "no verdict before 5 runs per task on each side"
-    rows = stats.claim_rows([{"demos": 10, "claims": [ahead[("pagar-gail", "gail")]]}])
+    rows = report.claim_rows([{"demos": 10, "claims": [ahead[("pagar-gail", "gail")]]}])
     assert rows[0][:4] == ["10", "pagar-gail > gail", "DoorKey-6x6-v0, SimpleCrossingS9N1-v0", "5 vs 5"]
     assert rows[0][-1].startswith("equal env frames: final supported")
-    text = stats.claims_markdown([{"demos": 10, "claims": claim_rows}])
+    text = report.claims_markdown([{"demos": 10, "claims": claim_rows}])
     assert text.startswith("## What the paper claims") and "\n> PAGAR-GAIL and PAGAR-VAIL reach a higher return" in text
     assert "(Zhou &amp; Li (NeurIPS 2024), in our words)" in text
     # the bottom line: the paper's reading over all the claim's tasks, of the pairs with a verdict only
-    short = stats.claims_in_short([{"demos": 10, "claims": claim_rows}])
+    short = report.claims_in_short([{"demos": 10, "claims": claim_rows}])
     assert short.startswith("In short, on the paper's reading (the area under the success curve at equal "
-                            "protagonist frames") and stats.md_escape(short) in text
-    assert f"with 10 demonstrations, pagar-gail > gail supported {stats.fmt_interval(c['matched_area'])}" in short
+                            "protagonist frames") and report.md_escape(short) in text
+    assert f"with 10 demonstrations, pagar-gail > gail supported {report.fmt_interval(c['matched_area'])}" in short
     assert "pagar-vail > vail" not in short  # not run: no verdict to give
     # then the same pairs at equal env frames: the area over the whole budget
     assert short.index("at equal protagonist frames") < short.index("At equal env frames (the area over the whole "
                                                                      "budget, PAGAR's two policies counted; not the "
                                                                      "paper's axis")
-    assert f"pagar-gail > gail supported {stats.fmt_interval(c['area'])}" in short.split("At equal env frames")[1]
+    assert f"pagar-gail > gail supported {report.fmt_interval(c['area'])}" in short.split("At equal env frames")[1]
     # every synthetic run learns from demonstration set 0: the intervals do not cover that draw
     assert all(r["demo_sets"] == [0] for r in claim_rows if r["final"] is not None)
-    assert stats.md_escape(stats.claims_demo_note(claim_rows)) in text
-    assert "demonstration set 0 of the task it learns from" in stats.claims_demo_note(claim_rows)
+    assert report.md_escape(report.claims_demo_note(claim_rows)) in text
+    assert "demonstration set 0 of the task it learns from" in report.claims_demo_note(claim_rows)
     two_sets = [{**claim_rows[0], "demo_sets": [0]}, {**claim_rows[1], "demo_sets": [1]}]
-    assert stats.claims_demo_note(two_sets).startswith("The runs these claims compare learn from demonstration sets 0, 1")
-    assert stats.claims_demo_note([{k: v for k, v in r.items() if k != "demo_sets"} for r in claim_rows]) == ""
+    assert report.claims_demo_note(two_sets).startswith("The runs these claims compare learn from demonstration sets 0, 1")
+    assert report.claims_demo_note([{k: v for k, v in r.items() if k != "demo_sets"} for r in claim_rows]) == ""
     few_rows = few.pop("rows")
-    assert stats.claims_in_short([{"demos": 10, "claims": few_rows}]) == ""  # 3 runs a side: no verdict yet
-    assert "In short" not in stats.claims_markdown([{"demos": 10, "claims": few_rows}])
+    assert report.claims_in_short([{"demos": 10, "claims": few_rows}]) == ""  # 3 runs a side: no verdict yet
+    assert "In short" not in report.claims_markdown([{"demos": 10, "claims": few_rows}])
 
 
 def test_a_claims_demo_sets_are_those_of_the_runs_it_compares():
@@ -333,7 +333,7 @@ def test_a_claims_demo_sets_are_those_of_the_runs_it_compares():
                for a in ("pagar-gail", "gail") for s in range(5) for t, f in tasks]
     extra = make_record(tasks[0][0], "gail", 5, frames=600_000, episodes=20, success=0.5)
     extra["demos"]["seed"] = 3
-    rows = [c for c in stats.analyse(records + [extra], reps=REPS)[0]["claims"] if c["baseline"] == "gail"]
+    rows = [c for c in leaderboard.analyse(records + [extra], reps=REPS)[0]["claims"] if c["baseline"] == "gail"]
     assert [(r["on"], r["runs"], r["demo_sets"]) for r in rows] == [
         (["DoorKey-6x6-v0"], [5, 6], [0, 3]), (["SimpleCrossingS9N1-v0"], [5, 5], [0]),
         (["DoorKey-6x6-v0", "SimpleCrossingS9N1-v0"], [5, 5], [0])]
@@ -347,14 +347,14 @@ def test_a_claims_caveat_is_stored_with_its_rows_and_printed_once_under_the_clai
     assert {(r["baseline"], r.get("caveat")) for r in rows} == {("gail", None), ("vail", None),
                                                                 ("iq-learn", IQ_LEARN_CAVEAT)}
     assert "update_parameters(demos, exps)" in IQ_LEARN_CAVEAT
-    text = stats.claims_markdown([{"demos": 1, "claims": rows}, {"demos": 10, "claims": rows}])
-    assert text.count(stats.md_escape(IQ_LEARN_CAVEAT)) == 1
+    text = report.claims_markdown([{"demos": 1, "claims": rows}, {"demos": 10, "claims": rows}])
+    assert text.count(report.md_escape(IQ_LEARN_CAVEAT)) == 1
     # after the quoted claim, before the explanation of the readings
-    assert text.index("\n> PAGAR-GAIL") < text.index(stats.md_escape(IQ_LEARN_CAVEAT)) < \
-        text.index(stats.md_escape(stats.CLAIMS_EXPLAINED))
+    assert text.index("\n> PAGAR-GAIL") < text.index(report.md_escape(IQ_LEARN_CAVEAT)) < \
+        text.index(report.md_escape(report.CLAIMS_EXPLAINED))
     # rows without one (an older leaderboard.json) print none
     bare = [{k: v for k, v in r.items() if k != "caveat"} for r in rows]
-    assert stats.claim_caveats(bare) == [] and "IQ-Learn rows" not in stats.claims_markdown([{"demos": 1, "claims": bare}])
+    assert report.claim_caveats(bare) == [] and "IQ-Learn rows" not in report.claims_markdown([{"demos": 1, "claims": bare}])
 
 
 def _same_curve_records(successes):
@@ -371,7 +371,7 @@ def _same_curve_records(successes):
             r["curve"] = [{**point, "frames": f, "protagonist_frames": int(f * share), "success_rate": v, "mean_return": v}
                           for f, v in zip(frames, successes)]
             records.append(r)
-    (board,) = stats.analyse(records, reps=REPS)
+    (board,) = leaderboard.analyse(records, reps=REPS)
     (row, _unrun) = [c for c in board["claims"] if (c["candidate"], c["baseline"]) == ("pagar-gail", "gail")]
     return board, row
 
@@ -391,7 +391,7 @@ def test_sooner_at_equal_protagonist_frames_is_the_area_up_to_the_frames_both_re
     curves = board["task_curves"]["PAGAR/DoorKey-6x6-v0"]
     assert [curves[a]["protagonist_frames"][-1] for a in ("pagar-gail", "gail")] == [300_000, 600_000]
     # and the per-task table shows both counts: the budget in env frames and the protagonist's share
-    assert [(r[1], r[3], r[4]) for r in stats.per_task_rows(board)] == [("gail", "600,000", "600,000"),
+    assert [(r[1], r[3], r[4]) for r in report.per_task_rows(board)] == [("gail", "600,000", "600,000"),
                                                                        ("pagar-gail", "600,000", "300,000")]
     assert curves["gail"]["runs"] == 5 and curves["gail"]["iqm"][5:] == [1.0] * 6 and curves["gail"]["iqm"][0] == 0
 
@@ -407,9 +407,9 @@ def test_at_equal_protagonist_frames_both_sides_are_read_at_the_same_checkpoints
     assert row["matched_area"] == [0.5, 0.5, 0.5] and row["verdicts"]["matched_area"] == "tied"
     runs = [{"curve": [{"protagonist_frames": f} for f in frames]}
             for frames in ([0, 75, 150, 225, 300], [0, 150, 300, 450, 600], [0, 100, 200, 300])]
-    assert stats.common_knots(runs[:2], 300).tolist() == [0, 150, 300]  # the coarser run's, up to there
-    assert stats.common_knots(runs[:2], 200).tolist() == [0, 150, 200]  # and the end itself
-    assert stats.common_knots(runs, 300).tolist() == [0, 150, 300]
+    assert leaderboard.common_knots(runs[:2], 300).tolist() == [0, 150, 300]  # the coarser run's, up to there
+    assert leaderboard.common_knots(runs[:2], 200).tolist() == [0, 150, 200]  # and the end itself
+    assert leaderboard.common_knots(runs, 300).tolist() == [0, 150, 300]
 
 
 def _contrast_records(success_by_demos):
@@ -424,28 +424,28 @@ def _contrast_records(success_by_demos):
 def test_most_of_all_with_one_demonstration_is_the_gap_with_one_minus_the_gap_with_ten():
     ahead, level = [0.9, 0.95, 1.0, 0.85, 0.9], [0.3, 0.4, 0.2, 0.5, 0.35]
     # 1 demo: PAGAR well ahead (P = 1); 10 demos: the same runs on both sides (P = 0.5)
-    boards = stats.analyse(_contrast_records({1: (ahead, level), 10: (level, level)}), reps=REPS)
+    boards = leaderboard.analyse(_contrast_records({1: (ahead, level), 10: (level, level)}), reps=REPS)
     assert [b["demos"] for b in boards] == [1, 10] and "demo_contrast" not in boards[1]
     (row,) = [c for c in boards[0]["demo_contrast"] if c["baseline"] == "gail"]
     assert row["on"] == ["DoorKey-6x6-v0"] and row["demos"] == [1, 10] and row["runs"] == [[5, 5], [5, 5]]
     assert row["final"][0] == 0.5 and row["final"][1] > 0  # 1.0 - 0.5, its CI above 0
     assert row["verdict"].startswith("equal env frames: final supported, sooner supported")
     # the same gap at both counts: no contrast
-    same = stats.analyse(_contrast_records({1: (ahead, level), 10: (ahead, level)}), reps=REPS)
+    same = leaderboard.analyse(_contrast_records({1: (ahead, level), 10: (ahead, level)}), reps=REPS)
     (row,) = [c for c in same[0]["demo_contrast"] if c["baseline"] == "gail"]
     assert row["final"] == [0.0, 0.0, 0.0] and row["verdict"].startswith("equal env frames: final tied")
     # wider with 10: contradicted
-    wider = stats.analyse(_contrast_records({1: (level, level), 10: (ahead, level)}), reps=REPS)
+    wider = leaderboard.analyse(_contrast_records({1: (level, level), 10: (ahead, level)}), reps=REPS)
     assert [c for c in wider[0]["demo_contrast"] if c["baseline"] == "gail"][0]["verdict"].startswith(
         "equal env frames: final contradicted")
     # on the page: its own table after the claims, the counts in its header
-    header, rows = stats.contrast_table(boards)[1:]
+    header, rows = report.contrast_table(boards)[1:]
     assert header[2] == "runs per task (1 demo; 10)" and header[3].startswith("P with 1 minus P with 10")
     assert rows[0][:3] == ["pagar-gail > gail", "DoorKey-6x6-v0", "5 vs 5; 5 vs 5"]
-    assert "Most of all with 1 demonstration?" in stats.claims_markdown(boards)
+    assert "Most of all with 1 demonstration?" in report.claims_markdown(boards)
     # what the runs learn from, read off their records
     assert row["demo_sets"] == [[0], [0]]
-    explained = stats.contrast_table(boards)[0]
+    explained = report.contrast_table(boards)[0]
     assert "(they share seeds and the first demonstration:" in explained
     assert ("every run of a task with 1 demonstration learns from the same one, the first episode of the task's "
             "demonstration set 0, and every run with 10 from that set's first 10: the verdicts are about these "
@@ -453,26 +453,26 @@ def test_most_of_all_with_one_demonstration_is_the_gap_with_one_minus_the_gap_wi
     other = _contrast_records({1: (ahead, level), 10: (level, level)})
     for r in other[:3]:
         r["demos"]["seed"] = 4
-    moved = stats.analyse(other, reps=REPS)
+    moved = leaderboard.analyse(other, reps=REPS)
     assert [c for c in moved[0]["demo_contrast"] if c["baseline"] == "gail"][0]["demo_sets"] == [[0, 4], [0]]
-    explained = stats.contrast_table(moved)[0]
+    explained = report.contrast_table(moved)[0]
     assert "(they share seeds:" in explained and "from demonstration sets 0, 4 with 1 and 0 with 10." in explained
-    assert stats._demo_sets_said(2, 10, {(0, 3), (1, 3)}).startswith(
+    assert report._demo_sets_said(2, 10, {(0, 3), (1, 3)}).startswith(
         "every run of a task with 2 demonstrations learns from the same 2, the first 2 episodes of the task's "
         "demonstration set 3, and every run with 10 from that set's first 10")
     # rows that do not say (a leaderboard.json from before demo_sets): no garbled list
     older = copy.deepcopy(boards)
     for row in (c for b in older for c in b.get("demo_contrast", [])):
         row.pop("demo_sets")
-    explained = stats.contrast_table(older)[0]
+    explained = report.contrast_table(older)[0]
     assert "(they share seeds:" in explained and "which demonstration sets the runs learn from is in their records." \
         in explained
     # the suite's counts, 1 and 10, whatever else was run: a 20-demonstration board changes nothing
-    extra = stats.analyse(_contrast_records({1: (ahead, level), 10: (level, level), 20: (level, ahead)}), reps=REPS)
+    extra = leaderboard.analyse(_contrast_records({1: (ahead, level), 10: (level, level), 20: (level, ahead)}), reps=REPS)
     assert [b["demos"] for b in extra] == [1, 10, 20]
     assert extra[0]["demo_contrast"] == boards[0]["demo_contrast"]
     # one demonstration count only: nothing to contrast
-    assert all("demo_contrast" not in b for b in stats.analyse(_contrast_records({1: (ahead, level)}), reps=REPS))
+    assert all("demo_contrast" not in b for b in leaderboard.analyse(_contrast_records({1: (ahead, level)}), reps=REPS))
 
 
 def test_a_claim_is_checked_on_its_own_tasks_only():
@@ -486,7 +486,7 @@ def test_a_claim_is_checked_on_its_own_tasks_only():
     assert rows[0]["final"][0] == 1.0 and rows[0]["verdict"].startswith("equal env frames: final supported")
     assert rows[1]["verdict"] == "not run yet" and rows[1]["final"] is None
     assert rows[1]["missing"] == ["pagar-gail on SimpleCrossingS9N1-v0", "gail on SimpleCrossingS9N1-v0"]
-    shown = stats.claim_rows([{"demos": 10, "claims": rows}])
+    shown = report.claim_rows([{"demos": 10, "claims": rows}])
     assert shown[1][-1] == "not run yet (pagar-gail on SimpleCrossingS9N1-v0, gail on SimpleCrossingS9N1-v0)"
     from pagar_bench.tasks.suites import SUITES
 
@@ -505,20 +505,20 @@ def test_a_task_outside_the_claim_gets_its_own_marked_row_and_no_part_in_the_ver
                                    success=(0.2 if t.endswith("FourRooms-v0") else 0.9) if a == "pagar-gail" else 0.5,
                                    protagonist_share=0.5 if a == "pagar-gail" else 1.0) for s in range(5)]
                    for t in tasks} for a in ("pagar-gail", "gail")}
-    rows = [r for r in stats.check_claims("minigrid-transfer", by_algo, reps=REPS, seed=0) if r["baseline"] == "gail"]
+    rows = [r for r in leaderboard.check_claims("minigrid-transfer", by_algo, reps=REPS, seed=0) if r["baseline"] == "gail"]
     assert [(r["on"], r.get("outside_claim", False)) for r in rows] == [
         (["SimpleCrossingS9N2-v0"], False), (["SimpleCrossingS9N3-v0"], False),
         (["SimpleCrossingS9N2-v0", "SimpleCrossingS9N3-v0"], False), (["FourRooms-v0"], True)]
     assert rows[2]["final"][0] == 1.0 and rows[3]["final"][0] == 0.0  # ahead on the claim's, behind outside
-    shown = stats.claim_rows([{"demos": 10, "claims": rows}])
+    shown = report.claim_rows([{"demos": 10, "claims": rows}])
     assert shown[3][2] == "FourRooms-v0 (not part of the claim)" and shown[2][2] == "SimpleCrossingS9N2-v0, SimpleCrossingS9N3-v0"
-    short = stats.claims_in_short([{"suite": "minigrid-transfer", "demos": 10, "claims": rows}])
+    short = report.claims_in_short([{"suite": "minigrid-transfer", "demos": 10, "claims": rows}])
     claimed, outside = short.split(". Not part of the claim")
     assert claimed.count("pagar-gail > gail") == 2  # the row over the claim's tasks, at both frame counts
-    assert f"pagar-gail > gail supported {stats.fmt_interval(rows[2]['matched_area'])}" in claimed
+    assert f"pagar-gail > gail supported {report.fmt_interval(rows[2]['matched_area'])}" in claimed
     assert outside.startswith(" (a task of this suite the paper does not plot), the same readings: on FourRooms-v0 "
                               "with 10 demonstrations, at equal protagonist frames pagar-gail > gail ")
-    assert f"at equal env frames pagar-gail > gail contradicted {stats.fmt_interval(rows[3]['area'])}" in outside
+    assert f"at equal env frames pagar-gail > gail contradicted {report.fmt_interval(rows[3]['area'])}" in outside
 
 
 @pytest.mark.parametrize("margin", [stats._DRAW_MARGIN, 0.01])  # 0.01: words run out, more are drawn
@@ -560,7 +560,7 @@ def test_a_five_against_five_verdict_does_not_hang_on_the_bootstrap_seed():
     few = {stats.improvement_interval(cand, base, 2000, seed)[2] for seed in range(40)}
     assert few >= {0.48, 0.6}  # the verdict the seed picks
     highs = [stats.improvement_interval(cand, base, stats.IMPROVEMENT_REPS, seed)[2] for seed in range(3)]
-    assert highs == [0.48] * 3 and stats.verdict((0.16, 0.0, highs[0])) == "contradicted"
+    assert highs == [0.48] * 3 and leaderboard.verdict((0.16, 0.0, highs[0])) == "contradicted"
 
 
 def test_exact_ties_share_a_rank_and_boards_do_not_share_resamples():
@@ -569,11 +569,11 @@ def test_exact_ties_share_a_rank_and_boards_do_not_share_resamples():
     spread = [0.05, 0.3, 0.55, 0.1, 0.8, 0.45, 0.2, 0.65, 0.35, 0.9]
     records += [make_record("PAGAR/DoorKey-6x6-v0", "iq-learn", s, frames=300_000, success=spread[s], demos=d)
                 for s in range(10) for d in (1, 10)]
-    boards = stats.analyse(records, reps=REPS)
+    boards = leaderboard.analyse(records, reps=REPS)
     entries = boards[0]["entries"]
     assert [(e["algo"], e["rank"], e["tied"]) for e in entries] == [
         ("f-irl", 1, True), ("gail", 1, True), ("vail", 1, True), ("iq-learn", 4, False)]
-    assert [row[0] for row in stats.leaderboard_rows(boards[0])] == ["1=", "1=", "1=", "4"]
+    assert [row[0] for row in report.leaderboard_rows(boards[0])] == ["1=", "1=", "1=", "4"]
     # the same scores on two boards (1 and 10 demos): their own resamples, so other intervals
     one, ten = ({e["algo"]: e["iqm"] for e in b["entries"]} for b in boards)
     assert one["iq-learn"][0] == ten["iq-learn"][0] and one["iq-learn"] != ten["iq-learn"]
@@ -589,22 +589,22 @@ def test_ranks_decided_below_the_printed_digits_print_a_third_decimal():
     # two tied at 1.000, then one at 0.998 (prints 1.00 too), then one well below
     board = {"entries": [entry("f-irl", 1, 1.0, 1.0, True), entry("vail", 1, 1.0, 1.0, True),
                          entry("gail", 3, 0.998, 0.998), entry("iq-learn", 4, 0.1, 0.1)]}
-    rows = stats.leaderboard_rows(board)
+    rows = report.leaderboard_rows(board)
     assert [r[3] for r in rows] == ["1.000 [1.000, 1.000]", "1.000 [1.000, 1.000]", "0.998 [0.998, 1.000]",
                                     "0.10 [0.10, 1.00]"]
     assert [r[4].split(" ")[0] for r in rows] == ["1.000", "1.000", "0.998", "0.10"]
     assert rows[0][5] == "0.00 [0.00, 0.00]"  # the other columns keep 2
     # the same IQM as printed, means apart: the IQM decided the rank, so both show 3 decimals
     board["entries"][2] = entry("gail", 3, 0.998, 0.97)
-    assert [r[3].split(" ")[0] for r in stats.leaderboard_rows(board)] == ["1.000", "1.000", "0.998", "0.10"]
+    assert [r[3].split(" ")[0] for r in report.leaderboard_rows(board)] == ["1.000", "1.000", "0.998", "0.10"]
     # apart as printed: 2 decimals everywhere
     board["entries"][2] = entry("gail", 3, 0.9, 0.9)
-    assert [r[3].split(" ")[0] for r in stats.leaderboard_rows(board)] == ["1.00", "1.00", "0.90", "0.10"]
+    assert [r[3].split(" ")[0] for r in report.leaderboard_rows(board)] == ["1.00", "1.00", "0.90", "0.10"]
 
 
 def test_reps_must_be_a_positive_integer():
     with pytest.raises(stats.PagarBenchError, match="reps must be a positive integer"):
-        stats.analyse(_board_records(), reps=0)
+        leaderboard.analyse(_board_records(), reps=0)
 
 
 def test_a_custom_boards_task_curve_reads_runs_of_two_budgets_up_to_the_shorter():
@@ -613,27 +613,27 @@ def test_a_custom_boards_task_curve_reads_runs_of_two_budgets_up_to_the_shorter(
     not the same fraction of budgets that differ, and the per-task table names both budgets."""
     records = [make_record("PAGAR/DoorKey-5x5-v0", "gail", s, frames=1000, success=1.0) for s in (0, 1)]
     records.append(make_record("PAGAR/DoorKey-5x5-v0", "gail", 2, frames=2000, success=1.0))
-    (board,) = stats.analyse(records, reps=REPS)
+    (board,) = leaderboard.analyse(records, reps=REPS)
     assert board["suite"] == "custom"
     curve = board["task_curves"]["PAGAR/DoorKey-5x5-v0"]["gail"]
     assert curve["up_to_frames"] == 1000 and curve["protagonist_frames"][-1] == 1000.0
     # at 1000 frames the 2000-frame run is halfway up its curve (0.5), the others at 1.0
     assert curve["iqm"][-1] == pytest.approx(stats.iqm(np.array([1.0, 1.0, 0.5])))
-    (row,) = stats.per_task_rows(board)
+    (row,) = report.per_task_rows(board)
     assert row[3] == "1,000-2,000" and row[4] == "1,000-2,000"  # its protagonist frames too: all of them
     # one budget: the curve is read to each run's own end, as before, and says nothing more
-    (same,) = stats.analyse(records[:2], reps=REPS)
+    (same,) = leaderboard.analyse(records[:2], reps=REPS)
     assert "up_to_frames" not in same["task_curves"]["PAGAR/DoorKey-5x5-v0"]["gail"]
-    assert stats.per_task_rows(same)[0][3] == "1,000"
+    assert report.per_task_rows(same)[0][3] == "1,000"
     with pytest.raises(PagarBenchError, match="a curve of 1,000 frames read up to 2,000"):
-        stats.curve_at_fractions(records[0], budget=2000)
+        leaderboard.curve_at_fractions(records[0], budget=2000)
 
 
 def test_a_verdict_says_tied_only_when_every_resample_is_the_null():
-    assert stats.verdict([0.5, 0.5, 0.5]) == "tied" and stats.verdict([0.0, 0.0, 0.0], 0.0) == "tied"
-    assert stats.verdict([0.7, 0.5, 0.9]) == "inconclusive"  # an end at 0.5: not above it
-    assert stats.verdict([0.5, 0.3, 0.7]) == "inconclusive" and stats.verdict([0.3, 0.1, 0.5]) == "inconclusive"
-    assert stats.verdict([0.8, 0.6, 0.9]) == "supported" and stats.verdict([-0.2, -0.3, -0.1], 0.0) == "contradicted"
+    assert leaderboard.verdict([0.5, 0.5, 0.5]) == "tied" and leaderboard.verdict([0.0, 0.0, 0.0], 0.0) == "tied"
+    assert leaderboard.verdict([0.7, 0.5, 0.9]) == "inconclusive"  # an end at 0.5: not above it
+    assert leaderboard.verdict([0.5, 0.3, 0.7]) == "inconclusive" and leaderboard.verdict([0.3, 0.1, 0.5]) == "inconclusive"
+    assert leaderboard.verdict([0.8, 0.6, 0.9]) == "supported" and leaderboard.verdict([-0.2, -0.3, -0.1], 0.0) == "contradicted"
 
 
 def test_a_board_whose_runs_all_learn_from_another_tasks_demonstrations_says_whose():
@@ -643,12 +643,12 @@ def test_a_board_whose_runs_all_learn_from_another_tasks_demonstrations_says_who
         record = make_record("PAGAR/SimpleCrossingS9N2-v0", "gail", seed, frames=1000)
         return {**record, "run": {**record["run"], "demo_task": source}}
 
-    (board,) = stats.analyse([transfer(0), transfer(1)], reps=REPS)
+    (board,) = leaderboard.analyse([transfer(0), transfer(1)], reps=REPS)
     assert board["title"] == "custom, 10 demonstrations of SimpleCrossingS9N1-v0"
     # its own task named as the source is not a transfer; a mix of sources names none
-    (own,) = stats.analyse([transfer(0, "PAGAR/SimpleCrossingS9N2-v0")], reps=REPS)
+    (own,) = leaderboard.analyse([transfer(0, "PAGAR/SimpleCrossingS9N2-v0")], reps=REPS)
     assert own["title"] == "custom, 10 demonstrations"
-    (mixed,) = stats.analyse([transfer(0), make_record("PAGAR/SimpleCrossingS9N2-v0", "gail", 1, frames=1000)],
+    (mixed,) = leaderboard.analyse([transfer(0), make_record("PAGAR/SimpleCrossingS9N2-v0", "gail", 1, frames=1000)],
                              reps=REPS)
     assert mixed["title"] == "custom, 10 demonstrations"
 
@@ -661,7 +661,7 @@ def test_the_in_short_line_uses_each_rows_own_verdict_and_the_boards_title():
            "verdicts": {"matched_area": "supported", "area": "contradicted"}}
     board = {"suite": "minigrid-transfer", "demos": 10, "title": "minigrid-transfer, 10 demonstrations of S9N1",
              "claims": [row]}
-    short = stats.claims_in_short([board])
+    short = report.claims_in_short([board])
     assert "with 10 demonstrations of S9N1, pagar-gail > gail supported 0.70 [0.50, 0.90]" in short
     assert ("At equal env frames (the area over the whole budget, PAGAR's two policies counted; not the paper's "
             "axis: PAGAR's protagonist has had half its baseline's interactions there): with 10 "
@@ -670,11 +670,11 @@ def test_the_in_short_line_uses_each_rows_own_verdict_and_the_boards_title():
     gap = {**row, "candidate": "pagar-gail", "baseline": "iq-learn", "demos": [1, 10], "runs": [[5, 5], [5, 5]],
            "matched_area": [0.0, 0.0, 0.0], "verdicts": {"matched_area": "tied"}}
     wider = {**gap, "baseline": "gail", "matched_area": [0.3, 0.1, 0.5], "verdicts": {"matched_area": "supported"}}
-    short = stats.claims_in_short([{**board, "demos": 1, "demo_contrast": [gap, wider]}])
+    short = report.claims_in_short([{**board, "demos": 1, "demo_contrast": [gap, wider]}])
     assert ("P higher with 1 demonstration than with 10? (P with 1 minus P with 10) for pagar-gail > iq-learn P the "
             "same with both 0.00 [0.00, 0.00], for pagar-gail > gail P higher with fewer demonstrations 0.30 [0.10, "
             "0.50]") in short
     older = {**row}
     older.pop("verdicts")  # a leaderboard.json from before the words were stored: judged from the stored P
-    assert "gail inconclusive 0.70" in stats.claims_in_short([{**board, "claims": [older]}])
-    assert "gail contradicted 0.20" in stats.claims_in_short([{**board, "claims": [older]}])  # CI below 0.5
+    assert "gail inconclusive 0.70" in report.claims_in_short([{**board, "claims": [older]}])
+    assert "gail contradicted 0.20" in report.claims_in_short([{**board, "claims": [older]}])  # CI below 0.5

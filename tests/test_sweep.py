@@ -11,9 +11,10 @@ from pathlib import Path
 import pytest
 
 from pagar_bench.errors import PagarBenchError
-from pagar_bench.publish import is_published, publish
+from pagar_bench.publish import publish
 from pagar_bench.records import cell_name, load_run
 from pagar_bench.protocol import SweepConfig, grid, parse_int_list
+from pagar_bench.store import is_published
 from pagar_bench.sweep import eta_seconds, plan, sweep
 from synthetic_runs import fake_job, make_record
 
@@ -417,7 +418,7 @@ def test_a_sweeps_publish_waits_for_a_publish_by_hand_and_says_so(tmp_path):
 
     out, release = tmp_path / "leaderboards", tmp_path / "release"
     holder = subprocess.Popen(  # a publish by hand into the same folder, holding it until told to let go
-        [sys.executable, "-c", "import sys, time; from pathlib import Path; from pagar_bench.publish import output_lock\n"
+        [sys.executable, "-c", "import sys, time; from pathlib import Path; from pagar_bench.store import output_lock\n"
          "with output_lock(sys.argv[1]):\n    print('held', flush=True)\n    t = time.monotonic()\n"
          "    while not Path(sys.argv[2]).exists() and time.monotonic() - t < 120: time.sleep(0.02)",
          str(out), str(release)], stdout=subprocess.PIPE, text=True)

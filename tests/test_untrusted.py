@@ -3,7 +3,7 @@
 Issue 6, "Untrusted files". Three kinds of test, each over every loader a stranger's file
 can reach: demonstrations (``Demonstrations.load``), learned rewards (``LearnedReward.load``),
 learners (``Learner.load``: ``learner.json``, weights, optimiser and RNG state), run records
-(``records.load_run``, ``publish.submit``) and checkpoints (``training.read_checkpoint``,
+(``records.load_run``, ``store.submit``) and checkpoints (``training.read_checkpoint``,
 ``training.resume``).
 
 1. Hostile files whose unpickling would create a marker file - a pickle, ``torch.save``
@@ -41,7 +41,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pagar_bench import demos as demos_module
-from pagar_bench import files, publish, records, training
+from pagar_bench import files, records, store, training
 from pagar_bench.algorithms import learner_class
 from pagar_bench.algorithms.core import Learner
 from pagar_bench.demos import Demonstrations
@@ -171,7 +171,7 @@ CASES = [
      lambda p: Learner.load(p / "learner"), UntrustedFileError),
     ("learner.json", "learner", "learner/learner.json", lambda p: Learner.load(p / "learner"), CorruptFileError),
     ("run record", "run", "run/run.json", lambda p: records.load_run(p / "run" / "run.json"), CorruptFileError),
-    ("submission", None, "submission.json", lambda p: publish.submit(p / "submission.json", into=p / "board"),
+    ("submission", None, "submission.json", lambda p: store.submit(p / "submission.json", into=p / "board"),
      CorruptFileError),
     ("checkpoint state.json", "killed", "killed/checkpoint/state.json",
      lambda p: training.resume(p / "killed", tensorboard=False), CorruptFileError),
@@ -478,7 +478,7 @@ def test_fuzzed_run_records_and_submissions_load_or_raise_our_error(originals, d
         else:
             path.write_bytes(data.draw(mutated_bytes(json.dumps(originals["run"]).encode())))
         _loads_or_refuses(records.load_run, path)
-        _loads_or_refuses(publish.submit, path, Path(tmp) / "board")
+        _loads_or_refuses(store.submit, path, Path(tmp) / "board")
 
 
 @FUZZ
