@@ -1,7 +1,7 @@
 """The run record as a file: its published schema, its checks, its name, reading a folder of them.
 
 A run record is what :func:`pagar_bench.training.train` returns and writes as ``run.json``
-(schema ``pagar-bench-run/1``). The same checks guard every place a record is read: a
+(schema :data:`RUN_SCHEMA_ID`, its fields laid out by :func:`run_record`). The same checks guard every place a record is read: a
 sweep deciding whether a cell is finished, the statistics and the publisher, and
 ``pagar-bench submit`` taking results from strangers. A record is accepted only when
 
@@ -25,6 +25,7 @@ name (:func:`cell_name`), so a folder holds at most one record per grid cell.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -34,8 +35,11 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from pagar_bench.errors import CorruptFileError, PagarBenchError
+from pagar_bench.files import load_json_limited
+from pagar_bench.provenance import git_commit, git_dirty, machine, versions
+from pagar_bench.tasks import spec
 
-RUN_SCHEMA_ID = "pagar-bench-run/1"
+RUN_SCHEMA_ID = "pagar-bench-run/1"  # the schema file's $id (and its "schema" const)
 SCHEMA_FILE = Path(__file__).resolve().parent / "schemas" / "run.schema.json"
 MAX_RECORD_BYTES = 1 << 20  # a real record is ~5 KB (a 2000-point curve ~400 KB)
 MAX_RECORD_DEPTH = 16
@@ -43,6 +47,60 @@ MAX_RECORD_DEPTH = 16
 
 class InvalidRunError(CorruptFileError):
     """A run record (or a submission) that is not valid under the published schema and checks."""
+
+
+def run_record(run: Any, status: str, *, task: str, demo_task: str, demos: Any, fingerprint: str, learner: Any,
+               curve: list[dict[str, Any]], resumes: list[dict[str, Any]], wall_time_s: float, peak_memory_mb: float,
+               reproduce: dict[str, Any], final: dict[str, Any] | None = None, error: str | None = None
+               ) -> dict[str, Any]:
+    """The record of a run, as ``run.json`` holds it (the schema's fields, in this order).
+
+    :param run: the run's :class:`~pagar_bench.training.RunConfig`
+    :param status: ``"finished"`` or ``"diverged"``
+    :param task: the task's canonical id; ``demo_task``: that of the demonstrations' task
+    :param demos: the :class:`~pagar_bench.demos.Demonstrations` learnt from, ``fingerprint`` theirs
+    :param learner: the learner as it ends (its config, frames, iterations and warnings)
+    :param curve: the evaluation points; ``resumes``: each resume's frames and wall time
+    :param wall_time_s: the wall time spent, all sessions; ``peak_memory_mb``: this process's peak
+    :param reproduce: what it takes to run it again (command, torch threads and determinism, device)
+    :param final: the final held-out evaluation (None for a diverged run)
+    :param error: why the run stopped (a diverged run)
+    """
+    record = {
+        "schema": RUN_SCHEMA_ID,
+        "status": status,
+        "run": dataclasses.asdict(run),
+        "algo": run.algo,
+        "task": task,
+        "demo_task": demo_task,
+        "seed": run.seed,
+        "demos": {"episodes": run.demos, "quality": run.demo_quality, "seed": run.demo_seed,
+                  "steps": demos.num_steps, "expert_success": demos.success_rate, "fingerprint": fingerprint,
+                  # a "successful" set: the failed episodes' seeds it passed over
+                  **({"passed_over_seeds": demos.header["passed_over_seeds"]}
+                     if "passed_over_seeds" in demos.header else {})},
+        "learner_config": dataclasses.asdict(learner.config),
+        "frames": learner.frames,
+        "protagonist_frames": learner.protagonist_frames,
+        "iterations": learner.iterations,
+        "curve": curve,
+        "eval": {"deterministic": run.eval_deterministic, "seed_range": "eval_seeds(n) from 1e9",
+                 "episodes_per_checkpoint": run.eval_episodes, "final_episodes": run.final_eval_episodes},
+        "warnings": dict(learner.warnings),
+        "resumes": resumes,
+        "wall_time_s": wall_time_s,
+        "peak_memory_mb": peak_memory_mb,
+        "reproduce": reproduce,
+        "versions": versions(),
+        "git_commit": git_commit(),
+        "git_dirty": git_dirty(),
+        "host": machine(),
+    }
+    if final is not None:
+        record["final"] = final
+    if error is not None:
+        record["error"] = error
+    return record
 
 
 @lru_cache(maxsize=1)
@@ -71,8 +129,6 @@ def validate_run(record: Any, what: str = "run record") -> dict[str, Any]:
 
     Raises :class:`InvalidRunError` naming ``what``, the field and the problem.
     """
-    from pagar_bench.tasks import spec
-
     import jsonschema
 
     errors = sorted(_validator().iter_errors(record), key=lambda e: (list(e.path), e.message))
@@ -141,8 +197,6 @@ def validate_run(record: Any, what: str = "run record") -> dict[str, Any]:
 
 def load_run(path: str | os.PathLike) -> dict[str, Any]:
     """Read and check the record at ``path`` (:class:`CorruptFileError` on any problem)."""
-    from pagar_bench.files import load_json_limited
-
     return validate_run(load_json_limited(path, MAX_RECORD_BYTES, MAX_RECORD_DEPTH), what=str(path))
 
 
@@ -173,8 +227,6 @@ def cell_name(task: str, algo: str, demos: int, seed: int, *, quality: str = "op
 
 def record_cell_name(record: dict[str, Any]) -> str:
     """:func:`cell_name` of a (valid) record."""
-    from pagar_bench.tasks import spec
-
     demo_task = record["run"].get("demo_task")
     return cell_name(record["task"], record["algo"], record["demos"]["episodes"], record["seed"],
                      quality=record["run"].get("demo_quality", "optimal"),

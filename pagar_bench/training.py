@@ -69,12 +69,11 @@ from pagar_bench.algorithms import ALGORITHMS, learner_class
 from pagar_bench.errors import CorruptFileError, DivergedError, PagarBenchError
 from pagar_bench.files import atomic_dir, check_writable, clean_interrupted_writes, load_json_limited, \
     write_json_atomic
-from pagar_bench.provenance import git_commit, git_dirty, machine, versions
+from pagar_bench.records import MAX_RECORD_BYTES, MAX_RECORD_DEPTH, run_record, validate_run
 from pagar_bench.tasks import spec
 from pagar_bench.tasks.seeds import PER_DEMO_SET
 from pagar_bench.validation import check_config_values, check_int, is_number
 
-RUN_SCHEMA = "pagar-bench-run/1"
 CHECKPOINT_DIR = "checkpoint"
 CHECKPOINT_FORMAT = "pagar-bench-checkpoint"
 CHECKPOINT_FORMAT_VERSION = 1
@@ -281,8 +280,6 @@ def _save_checkpoint(out_dir: Path, learner, state: dict[str, Any]) -> None:
 
 def _existing_record(out_dir: Path, run: RunConfig) -> dict[str, Any] | None:
     """The finished record of ``run`` in ``out_dir`` (None if there is none); a diverged run raises again."""
-    from pagar_bench.records import MAX_RECORD_BYTES, MAX_RECORD_DEPTH, validate_run
-
     path = out_dir / "run.json"
     if not path.is_file():
         return None
@@ -392,43 +389,13 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
         next_checkpoint[0] = (l.frames // every + 1) * every
 
     def record(status: str, final: dict[str, Any] | None, error: str | None = None) -> dict[str, Any]:
-        out = {
-            "schema": RUN_SCHEMA,
-            "status": status,
-            "run": dataclasses.asdict(run),
-            "algo": run.algo,
-            "task": task.id,
-            "demo_task": demo_task.id,
-            "seed": run.seed,
-            "demos": {"episodes": run.demos, "quality": run.demo_quality, "seed": run.demo_seed,
-                      "steps": demos.num_steps, "expert_success": demos.success_rate, "fingerprint": fingerprint,
-                      # a "successful" set: the failed episodes' seeds it passed over
-                      **({"passed_over_seeds": demos.header["passed_over_seeds"]}
-                         if "passed_over_seeds" in demos.header else {})},
-            "learner_config": dataclasses.asdict(learner.config),
-            "frames": learner.frames,
-            "protagonist_frames": learner.protagonist_frames,
-            "iterations": learner.iterations,
-            "curve": curve,
-            "eval": {"deterministic": run.eval_deterministic, "seed_range": "eval_seeds(n) from 1e9",
-                     "episodes_per_checkpoint": run.eval_episodes, "final_episodes": run.final_eval_episodes},
-            "warnings": dict(learner.warnings),
-            "resumes": resumes,
-            "wall_time_s": wall_time(),
-            "peak_memory_mb": round(peak_memory_mb(), 1),
-            "reproduce": {"command": reproduce_command(run), "torch_threads": torch.get_num_threads(),
-                          "torch_deterministic_algorithms": torch.are_deterministic_algorithms_enabled(),
-                          "device": "cpu"},
-            "versions": versions(),
-            "git_commit": git_commit(),
-            "git_dirty": git_dirty(),
-            "host": machine(),
-        }
-        if final is not None:
-            out["final"] = final
-        if error is not None:
-            out["error"] = error
-        return out
+        return run_record(run, status, task=task.id, demo_task=demo_task.id, demos=demos, fingerprint=fingerprint,
+                          learner=learner, curve=curve, resumes=resumes, wall_time_s=wall_time(),
+                          peak_memory_mb=round(peak_memory_mb(), 1),
+                          reproduce={"command": reproduce_command(run), "torch_threads": torch.get_num_threads(),
+                                     "torch_deterministic_algorithms": torch.are_deterministic_algorithms_enabled(),
+                                     "device": "cpu"},
+                          final=final, error=error)
 
     try:
         if saved is None:
