@@ -7,8 +7,8 @@ suite's defaults filled in). The same cells decide where a finished record is ra
 (:func:`record_suite`): on the board of the first suite whose cell it was made with, and
 on ``custom`` otherwise, with the settings that differ said in words
 (:func:`record_placement`). :mod:`pagar_bench.sweep` runs the cells;
-:mod:`pagar_bench.stats` and :mod:`pagar_bench.publish` ask this module where a record
-belongs. It reads the suites (:mod:`pagar_bench.tasks.suites`), the task registry, the
+:mod:`pagar_bench.leaderboard` and :mod:`pagar_bench.store` ask this module where a
+record belongs. It reads the suites (:mod:`pagar_bench.tasks.suites`), the task registry, the
 learners' default configs and the run's config (:class:`pagar_bench.training.RunConfig`),
 none of which reads a sweep's, the statistics' or a leaderboard's code. :class:`SweepConfig`
 also carries how a sweep runs (backend, workers, retries, where to publish): it is the
