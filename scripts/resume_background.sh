@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # Start again, on this machine (a new one included), the long jobs that go on across sessions:
-# every expert-training run carried in carry/ (one core each, `train_locomotion resume`) and the
+# every expert-training run carried in carry/ (one core each, `scripts/train_locomotion.py resume`) and the
 # issue-8 leaderboard sweep on the cores left (scripts/leaderboard_background.sh, at least one
 # worker). Both pick up from what is committed: the carries, and the published records.
 #
 #   bash scripts/resume_background.sh                 # then: tail -f runs/experts/*.log runs/leaderboard_minigrid.log
 #
 # A job already running is left alone. Stop them with
-#   pkill -f "train_locomotion (train|resume)"; bash scripts/leaderboard_background.sh --stop
+#   pkill -f "train_locomotion(\.py)? (train|resume)"; bash scripts/leaderboard_background.sh --stop
 # and commit carry/ (its checkpoints) and leaderboards/ (the records that landed) before a session ends.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
@@ -22,12 +22,13 @@ for state in carry/*/checkpoint/state.json; do
         continue
     fi
     training=$((training + 1))
-    # started by resume or by its train ... --carry command: a second one would train the same folder
-    if pgrep -f "train_locomotion (train|resume) .*carry/$run/?( |$)" >/dev/null; then
+    # started by resume or by its train ... --carry command (of scripts/train_locomotion.py, or of
+    # the package module it was before it moved there): a second one would train the same folder
+    if pgrep -f "train_locomotion(\.py)? (train|resume) .*carry/$run/?( |$)" >/dev/null; then
         echo "[pagar-bench] carry/$run: already training"
         continue
     fi
-    nohup python -m pagar_bench.experts.train_locomotion resume "carry/$run" >> "runs/experts/$run.log" 2>&1 &
+    nohup python scripts/train_locomotion.py resume "carry/$run" >> "runs/experts/$run.log" 2>&1 &
     echo "[pagar-bench] carry/$run: training in the background (log runs/experts/$run.log)"
 done
 workers=$((cores - training))

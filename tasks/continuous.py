@@ -69,8 +69,8 @@ LOCOMOTION_REFERENCES: dict[str, tuple[float, float]] = {
 }
 
 
-# task: the algorithm its shipped expert is trained with (pagar_bench.experts.train_locomotion
-# says why Ant's is SAC and Swimmer's ARS); also names the expert ("swimmer-ars")
+# task: the algorithm its shipped expert is trained with (by scripts/train_locomotion.py;
+# docs/experts.md says why Ant's is SAC and Swimmer's ARS); also names the expert ("swimmer-ars")
 LOCOMOTION_EXPERT_ALGOS: dict[str, str] = {
     "Hopper": "TQC", "Walker2d": "TQC", "HalfCheetah": "TQC", "Ant": "SAC", "Swimmer": "ARS",
 }
@@ -192,7 +192,7 @@ def locomotion_specs() -> list[TaskSpec]:
             expert=f"{name.lower()}-{LOCOMOTION_EXPERT_ALGOS[name].lower()}",
             budgets={"frames": 1_000_000},
             description=f"{name}-v5 (MuJoCo); expert: {LOCOMOTION_EXPERT_ALGOS[name]} trained by "
-                        "pagar_bench.experts.train_locomotion",
+                        "scripts/train_locomotion.py",
         ))
     return specs
 

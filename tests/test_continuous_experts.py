@@ -194,7 +194,7 @@ def test_antmaze_expert_steers_the_shipped_ant_actor_toward_the_planners_target(
     from pagar_bench.experts.locomotion import ExpertNotTrainedError, MLPActor
 
     env = gym.make("PAGAR/AntMaze-UMaze-v0")
-    with pytest.raises(ExpertNotTrainedError, match="train_locomotion train --task PAGAR/Ant-v0"):
+    with pytest.raises(ExpertNotTrainedError, match="scripts/train_locomotion.py train --task PAGAR/Ant-v0"):
         AntMazeWaypoints(env, weights_dir=tmp_path)
     _save_ant_actor(tmp_path, np.random.default_rng(0).normal(size=(8, 105)))
     expert = AntMazeWaypoints(env, weights_dir=tmp_path, turn_rate=0.1)

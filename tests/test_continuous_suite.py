@@ -11,13 +11,13 @@ import shutil
 import gymnasium as gym
 import numpy as np
 import pytest
+from script_modules import load_script
 
 import pagar_bench  # noqa: F401  (registers PAGAR/*)
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.experts import expert_available, make_expert
 from pagar_bench.experts.continuous import FetchPushController, PointMazeWaypoints
 from pagar_bench.experts.locomotion import ExpertNotTrainedError, HopperExpert, MLPActor
-from pagar_bench.experts.train_locomotion import LocomotionTrainConfig, export, snapshots, train
 from pagar_bench.tasks import EpisodeOutcome, all_specs, eval_seeds, spec
 from pagar_bench.tasks.continuous import (
     LOCOMOTION_FRACTION,
@@ -25,6 +25,10 @@ from pagar_bench.tasks.continuous import (
     LOCOMOTION_THRESHOLDS,
     ReturnAtLeast,
 )
+
+trainer = load_script("scripts/train_locomotion.py")  # the maintainer's tool, not a module of the package
+LocomotionTrainConfig, export, snapshots, train = trainer.LocomotionTrainConfig, trainer.export, trainer.snapshots, \
+    trainer.train
 
 LOCOMOTION = ["Hopper", "Walker2d", "HalfCheetah", "Ant", "Swimmer"]
 NEW = [f"PAGAR/{n}-v0" for n in LOCOMOTION + ["PointMaze-Medium", "AntMaze-UMaze", "FetchPush"]]
@@ -151,13 +155,14 @@ def test_antmaze_expert_waits_for_the_ant_expert_and_says_so(tmp_path, monkeypat
     assert task.expert == "antmaze-waypoints" and "else PAGAR/Ant-v0's expert" in task.description
     assert not expert_available(task)
     with pytest.raises(ExpertNotTrainedError, match="AntMaze's expert steers the Ant expert, and PAGAR/Ant-v0 has no "
-                                                    "trained expert yet.*train_locomotion train --task PAGAR/Ant-v0"):
+                                                    "trained expert yet.*scripts/train_locomotion.py train "
+                                                    "--task PAGAR/Ant-v0"):
         make_expert(task, gym.make(task.id))
 
 
 def test_untrained_locomotion_expert_names_the_command_that_trains_it(tmp_path):
     env = gym.make("PAGAR/Hopper-v0")
-    with pytest.raises(ExpertNotTrainedError, match="train_locomotion train --task PAGAR/Hopper-v0"):
+    with pytest.raises(ExpertNotTrainedError, match="scripts/train_locomotion.py train --task PAGAR/Hopper-v0"):
         HopperExpert(env, weights_dir=tmp_path)
 
 
@@ -224,7 +229,7 @@ def test_train_resumes_from_its_checkpoint_and_exports_the_same_actions(tmp_path
     assert card["training"]["finished"] and card["training"]["final_return"] == second["final_return"]
     assert card["training"]["return"] == {"mean": second["final_return"], "episodes": 1,
                                           "seeds": "training range, train_seed(seed, 99000 + i)"}
-    assert card["training"]["export_command"] == f"python -m pagar_bench.experts.train_locomotion export {out} --install"
+    assert card["training"]["export_command"] == f"python scripts/train_locomotion.py export {out} --install"
 
     obs = np.random.default_rng(0).normal(size=(32, 11)).astype(np.float32)
     expected, _ = model.predict(obs, deterministic=True)
@@ -411,8 +416,7 @@ def _read_monitor(path):
 
 
 def test_monitor_of_an_old_checkpoint_without_header_is_cut_back_by_steps(tmp_path):
-    from pagar_bench.experts.train_locomotion import _prepare_monitor
-
+    _prepare_monitor = trainer._prepare_monitor
     path = tmp_path / "train.monitor.csv"
     # as the first version wrote it: no header; episodes of 30 + 40 steps before the
     # checkpoint at step 80, then the episodes of the lost stretch
@@ -428,8 +432,7 @@ def test_monitor_of_an_old_checkpoint_without_header_is_cut_back_by_steps(tmp_pa
 
 
 def test_checkpoint_fallback_takes_the_latest_of_several_old_ones(tmp_path):
-    from pagar_bench.experts.train_locomotion import _checkpoint_dir
-
+    _checkpoint_dir = trainer._checkpoint_dir
     for name, steps in [(".checkpoint.00000000.old", 100), (".checkpoint.ffffffff.old", 50),
                         (".checkpoint.77777777.old", 150)]:
         (tmp_path / name).mkdir()
@@ -450,7 +453,7 @@ def test_checkpoint_fallback_takes_the_latest_of_several_old_ones(tmp_path):
     (["--task", "PAGAR/DoorKey-5x5-v0"], "not a locomotion task"),
 ])
 def test_train_cli_refuses_bad_flags_in_one_line(tmp_path, capsys, argv, message):
-    from pagar_bench.experts.train_locomotion import main
+    main = trainer.main
 
     args = ["train", "--task", "Hopper", "--out", str(tmp_path / "run"), *argv]
     if "--task" in argv:
@@ -520,7 +523,7 @@ def test_swimmer_trains_with_ars_resumes_and_exports_its_clipped_linear_policy(t
     # a snapshot's card (written before the run finished) names every flag that is not the default
     snapshot = json.loads((out / "actors" / "swimmer-2000.json").read_text())
     assert snapshot["training"]["command"] == (
-        f"python -m pagar_bench.experts.train_locomotion train --task PAGAR/Swimmer-v0 --out {out} --steps 2000 "
+        f"python scripts/train_locomotion.py train --task PAGAR/Swimmer-v0 --out {out} --steps 2000 "
         "--seed 0 --checkpoint-every 2000 --log-every 1000 --eval-episodes 1 --final-eval-episodes 1")
     installed = export(out, weights_dir=tmp_path / "weights-2000", install=True, step=2_000)
     card = json.loads(installed.with_suffix(".json").read_text())
@@ -592,7 +595,7 @@ def test_ant_trains_with_sac_on_the_first_27_dims_and_exports_an_actor_of_the_wh
 def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buffer_first(tmp_path, capsys):
     from stable_baselines3 import SAC
 
-    from pagar_bench.experts.train_locomotion import main
+    main = trainer.main
 
     out, carry = tmp_path / "run", tmp_path / "repo" / "carry" / "ant"
     common = ["train", "--task", "PAGAR/Ant-v0", "--out", str(out), "--checkpoint-every", "60", "--log-every", "60",
@@ -676,7 +679,7 @@ def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buff
     assert main(["resume", str(carry), "--out", str(resumed), "--steps", "540"]) == 0
     record = json.loads((resumed / "result.json").read_text())
     assert record["frames"] == 540 and record["evals"][-1]["step"] == 540 and record["seed"] == 0
-    assert record["command"].startswith("python -m pagar_bench.experts.train_locomotion train --task PAGAR/Ant-v0 "
+    assert record["command"].startswith("python scripts/train_locomotion.py train --task PAGAR/Ant-v0 "
                                         f"--out {resumed} --steps 540 --seed 0 --checkpoint-every 30 ")
     assert record["command"].endswith(f" --carry {carry}") and "--algo-kwargs" in record["command"]
     assert main(["resume", str(tmp_path / "nothing")]) == 2
@@ -747,7 +750,7 @@ def test_an_ant_snapshot_installed_as_antmaze_ant_is_the_one_antmaze_steers(tmp_
     import pagar_bench.experts.locomotion as locomotion
     from pagar_bench.demos import expert_fingerprint
     from pagar_bench.experts.continuous import AntMazeWaypoints
-    from pagar_bench.experts.train_locomotion import INSTALL_NAMES, main
+    INSTALL_NAMES, main = trainer.INSTALL_NAMES, trainer.main
 
     out, weights = tmp_path / "run", tmp_path / "weights"
     train(LocomotionTrainConfig(task="PAGAR/Ant-v0", steps=120, checkpoint_every=60, log_every=60,

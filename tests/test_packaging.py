@@ -60,3 +60,23 @@ def test_every_data_file_matches_its_package_data():
     for needed in ("pagar_bench/experts/weights/hopper.safetensors", "pagar_bench/schemas/run.schema.json",
                    "tasks/reference_returns.json"):
         assert (ROOT / needed).is_file()
+
+
+def test_the_maintainer_tools_stay_out_of_the_wheel_and_the_package_never_imports_them():
+    """``scripts/`` (the expert trainer ``scripts/train_locomotion.py`` among them) is no package
+    folder, and no module of the package imports a script of it."""
+    import ast
+
+    package_dir, _, _ = _setuptools_tables()
+    scripts = ROOT / "scripts"
+    assert (scripts / "train_locomotion.py").is_file()
+    assert not any(scripts == root or root in scripts.parents for root in package_dir.values())
+    tools = {p.stem for p in scripts.glob("*.py")}
+    imports = []
+    for root in package_dir.values():
+        for path in sorted(root.rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                         else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+                imports += [f"{path.relative_to(ROOT)}: {n}" for n in names if set(n.split(".")) & tools]
+    assert not imports, imports

@@ -300,8 +300,8 @@ def ant_observation_turned(obs: np.ndarray, angle: float) -> np.ndarray:
 class AntMazeWaypoints(MazeWaypoints):
     """Expert of gymnasium-robotics AntMaze (``PAGAR/AntMaze-UMaze-v0``): an Ant actor trained
     to run along +x, steered: ``antmaze-ant.safetensors`` where it is shipped (a snapshot of
-    the Ant run chosen for how it turns: ``train_locomotion export RUN --install --step N --as
-    antmaze-ant``), else the Ant locomotion expert (``PAGAR/Ant-v0``'s).
+    the Ant run chosen for how it turns: ``python scripts/train_locomotion.py export RUN --install
+    --step N --as antmaze-ant``), else the Ant locomotion expert (``PAGAR/Ant-v0``'s).
 
     Every call: the :class:`MazeWaypoints` target and the direction from the ant's torso to
     it, the commanded heading (that direction, or with ``turn_rate`` a heading that turns

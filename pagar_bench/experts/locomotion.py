@@ -1,7 +1,8 @@
 """Trained experts of the locomotion tasks: a TQC/SAC or ARS actor shipped as safetensors weights.
 
 The expert of ``PAGAR/Hopper-v0`` (and Walker2d, HalfCheetah, Ant, Swimmer) is the
-deterministic action of an SB3 actor trained by :mod:`pagar_bench.experts.train_locomotion`:
+deterministic action of an SB3 actor trained by the repository's ``scripts/train_locomotion.py``
+(a maintainer's tool, not part of the package; ``docs/experts.md``):
 
     action = low + (tanh(mu(relu-MLP(obs))) + 1) / 2 * (high - low)     (squash "tanh")
     action = clip(mu(relu-MLP(obs)), low, high)                          (squash "clip")
@@ -39,7 +40,11 @@ class ExpertNotTrainedError(PagarBenchError):
 MAX_WEIGHTS_BYTES = 64 << 20  # a [256, 256] actor is ~0.3 MB; far more is not an exported actor
 
 
-EXPORT_FIX = "export a trained model with `python -m pagar_bench.experts.train_locomotion export`"
+#: the maintainer's tool that trains and exports these actors, as the messages here name it and
+#: as the commands it records (``result.json``, the cards) run it: from the root of a checkout
+#: of the repository (``scripts/`` is not part of the installed package)
+TRAINER = "python scripts/train_locomotion.py"
+EXPORT_FIX = f"export a trained model with `{TRAINER} export`"
 
 
 def _read_safetensors_file(path: Path) -> bytes:
@@ -271,9 +276,8 @@ class LocomotionExpert:
         if not path.is_file():
             raise ExpertNotTrainedError(
                 f"{cls.TASK} has no trained expert yet ({path.name} is not shipped): train one with "
-                f"`python -m pagar_bench.experts.train_locomotion train --task {cls.TASK} "
-                f"--out runs/experts/{cls.NAME}` and install it with "
-                f"`python -m pagar_bench.experts.train_locomotion export runs/experts/{cls.NAME} --install`"
+                f"`{TRAINER} train --task {cls.TASK} --out runs/experts/{cls.NAME}` and install it with "
+                f"`{TRAINER} export runs/experts/{cls.NAME} --install` (in a checkout of the repository)"
             )
         actor, card = MLPActor.load(path)
         algo = LOCOMOTION_EXPERT_ALGOS[cls.TASK.removeprefix("PAGAR/").removesuffix("-v0")]
@@ -321,7 +325,7 @@ class AntExpert(LocomotionExpert):
 class SteeredAnt(AntExpert):
     """A snapshot of the Ant run shipped for AntMaze's planner to steer
     (:class:`pagar_bench.experts.continuous.AntMazeWaypoints`), installed with
-    ``train_locomotion export RUN --install --step N --as antmaze-ant``."""
+    ``python scripts/train_locomotion.py export RUN --install --step N --as antmaze-ant``."""
 
     NAME = "antmaze-ant"
 

@@ -1,67 +1,19 @@
 """Train, resume and export the locomotion experts (TQC, SAC or ARS, rl-baselines3-zoo hyperparameters).
 
-    python -m pagar_bench.experts.train_locomotion train --task PAGAR/Hopper-v0 --out runs/experts/hopper
-    python -m pagar_bench.experts.train_locomotion export runs/experts/hopper --install
+    python scripts/train_locomotion.py train --task PAGAR/Hopper-v0 --out runs/experts/hopper [--carry carry/hopper]
+    python scripts/train_locomotion.py resume carry/ant27 [--steps N]
+    python scripts/train_locomotion.py snapshots runs/experts/hopper [--episodes 20]
+    python scripts/train_locomotion.py export runs/experts/hopper --install [--step N] [--as antmaze-ant]
 
-``train`` runs sb3-contrib TQC (SAC for Ant, ARS for Swimmer, below) on the task's env for ``--steps`` env
-steps (default 1M, the budget of rl-zoo's published MuJoCo agents), one torch thread. Every
-``--checkpoint-every`` steps it replaces ``OUT/checkpoint/`` (model, replay buffer, progress) as a whole, so a
-killed run started again with the same command continues from the last checkpoint with the
-same replay buffer (the episode in progress at the kill is lost; nothing else; the
-training episodes in ``OUT/train.monitor.csv``, SB3's Monitor format, are cut back to the
-checkpoint, and each resume draws fresh episode seeds). Progress
-goes to stdout, one line every ``--log-every`` steps: steps, steps/s, mean return of the last
-10 training episodes (ARS: of its last update's candidate episodes, which it keeps alone); a deterministic evaluation of ``--eval-episodes`` episodes on
-*training-range* seeds (the held-out evaluation seeds stay untouched) follows each checkpoint.
-At the end ``OUT/result.json`` records the command, seed, frames, final return and wall time.
-
-Each checkpoint also leaves its actor in ``OUT/actors/<name>-<step>.safetensors`` (+ card,
-~0.3 MB): returns swing between checkpoints (Hopper: 2481, 1213, 3036 at 100k, 150k, 200k),
-so the expert that ships need not be the last one.
-``export`` writes the actor of ``OUT``'s latest checkpoint (or a finished run) as
-``OUT/<name>.safetensors`` + card, or with ``--step N`` the snapshot of step N;
-``snapshots`` compares the actors of ``OUT/actors/`` on more training-range episodes than a
-checkpoint's evaluation (held-out seeds stay for the shipped expert's table); ``--install``
-copies both into the package
-(``pagar_bench/experts/weights/``), where :mod:`pagar_bench.experts.locomotion` loads them as
-the task's expert; ``--install --as antmaze-ant`` installs an Ant actor as the one AntMaze's
-planner steers instead (:class:`pagar_bench.experts.continuous.AntMazeWaypoints`: the actor that
-runs Ant best need not turn best). Checkpoints are SB3's own format (a zip with pickled parts, and a pickled
-replay buffer): they are this machine's working files, read back only by ``train`` from the
-folder it wrote (or from its carry, below); what ships is the safetensors actor alone.
-
-``train --carry DIR`` also copies each checkpoint, without its replay buffer, into ``DIR``, a
-folder of the repository to commit (``carry/`` holds the runs in progress): a run longer than
-a session goes on at the next session on another machine with the same command, refilling its
-replay buffer first (:func:`train`).
-
-Hyperparameters (:data:`ZOO_HYPERPARAMETERS`): rl-baselines3-zoo's MuJoCo block (its
-``hyperparams/sac.yml``, "=== Mujoco Envs ===", read at commit c94924e): ``n_timesteps 1e6``,
-``learning_starts 10000``, every other setting the library default (learning rate 3e-4,
-buffer 1e6, batch 256, tau 0.005, gamma 0.99, one gradient step per env step, net [256, 256]).
-rl-zoo's benchmark.md (commit 0088472) reports, for that 1M
-budget, TQC Hopper-v3 3754 +- 8 against SAC's 2325 +- 1130 (Walker2d 4381 / 3863, HalfCheetah
-12090 / 9535, Ant 3339 / 4616, Swimmer 339 / 346), so TQC is used (SAC for Ant, where rl-zoo's
-SAC is ahead and its TQC short of the issue's 3500), with the same MuJoCo block
-and sb3-contrib's TQC defaults (25 quantiles, 2 critics); the quantiles dropped per net follow
-the TQC paper (Kuznetsov et al., 2020): 5 for Hopper, 0 for HalfCheetah, 2 otherwise. The
-stored rl-zoo ``tqc.yml`` we could read (commit 994cc30) has no MuJoCo entries; the settings
-above are the sac.yml block applied to TQC, stated as such.
-
-Ant's expert reads the first 27 of its 105 observation dimensions (the contact forces left
-out, as in the Ant-v3 runs rl-zoo published: :data:`OBSERVATION_DIMS` says why); its exported
-actor takes the whole observation, with zero weights on the rest.
-
-Swimmer is trained with ARS (augmented random search, Mania et al., 2018; sb3-contrib's
-``ARS``) and a linear policy, with rl-zoo's published ``ars.yml`` Swimmer-v3 settings (its
-agent card on the hub: ``n_delta 1, n_top 1, learning_rate 0.02, delta_std 0.01,
-alive_bonus_offset 0, n_timesteps 2e6``, no normalisation, ``LinearPolicy``: no bias, actions
-clipped to the box; rl-zoo reports 350 +- 19). TQC needs gamma 0.9999 there and a gradient
-step per env step: 1M steps is ~9 h of one core here, against minutes for ARS, which does no
-gradient steps, and linear policies are the known strong solution of Swimmer (Mania et al.
-report them above every deep RL method on it). The hub card lists ``n_envs 2`` (the stored
-ars.yml, 1); here it is one env, candidates evaluated in turn: 2M steps are 1000 updates of 2
-episodes. ARS has no replay buffer: its checkpoint is the model.
+``train`` trains the task's expert into ``OUT`` (a checkpoint every ``--checkpoint-every``
+steps; the same command continues a killed run; ``--carry DIR`` also copies each checkpoint,
+less its replay buffer, into a folder to commit), ``resume`` goes on with a carried run with
+its own settings, ``snapshots`` compares the actors the checkpoints left, and ``export`` writes
+one as safetensors + card (``--install``: into ``pagar_bench/experts/weights/``, where
+:mod:`pagar_bench.experts.locomotion` loads it). A maintainer's tool, not part of the installed
+package (which never imports it). Where the hyperparameters come from, why Ant reads 27
+observation dimensions and Swimmer is ARS's, and how checkpoints, carries, resumes, snapshots
+and exports work: ``docs/experts.md``.
 """
 
 from __future__ import annotations
@@ -71,7 +23,6 @@ import contextlib
 import copy
 import dataclasses
 import json
-import platform
 import shlex
 import shutil
 import sys
@@ -83,10 +34,11 @@ from typing import Any, Iterator
 import numpy as np
 
 from pagar_bench.errors import PagarBenchError
-from pagar_bench.experts.locomotion import AntExpert, SteeredAnt
+from pagar_bench.experts.locomotion import TRAINER, AntExpert, SteeredAnt
+from pagar_bench.validation import is_int
 
 # task name -> its algorithm's keyword arguments: for TQC and SAC, beyond rl-zoo's MuJoCo block
-# (see the module docstring)
+# (docs/experts.md says where each comes from)
 ZOO_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     "Hopper": {"top_quantiles_to_drop_per_net": 5},
     "Walker2d": {},
@@ -96,15 +48,9 @@ ZOO_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 }
 ZOO_MUJOCO_BLOCK: dict[str, Any] = {"learning_starts": 10_000}
 # task name -> how many leading dimensions of the task's observation its expert reads (the
-# others: all). Ant-v5's observation is qpos[2:] (13), qvel (14), then the 78 clipped contact
-# forces cfrc_ext. rl-zoo's published SAC Ant (4616 at 1M steps; the hub agent 5181 +- 292)
-# was trained on Ant-v3 under mujoco >= 2, where cfrc_ext reads all zeros: in effect the
-# first 27 dimensions. Our SAC on all 105 (runs/experts/ant, seed 0) reached 2830-3230 in the
-# episodes it finished but ended 35-65% of them early from 600k to 1.05M steps, by jumping
-# out of the healthy range (torso above 1.0 m), without a downward trend (training episodes
-# ended early: 50% at 600k-700k, 44-50% at 800k-1M). So Ant's expert reads the first 27, as
-# rl-zoo's did; the exported actor takes the whole observation, its first layer's weights on
-# the contact forces zero (export_actor(obs_dim=...)). The dynamics and reward are Ant-v5's.
+# others: all). Ant's: qpos[2:] and qvel, not the 78 contact forces, as rl-zoo's Ant agents
+# (docs/experts.md says why); its exported actor takes the whole observation, its first
+# layer's weights on the contact forces zero (export_actor(obs_dim=...)).
 OBSERVATION_DIMS: dict[str, int] = {"Ant": 27}
 # algorithm -> (SB3 policy name, the block its tasks share, where the settings come from)
 ALGOS: dict[str, tuple[str, dict[str, Any], str]] = {
@@ -142,7 +88,7 @@ class LocomotionTrainConfig:
     def __post_init__(self) -> None:
         for name in ("steps", "checkpoint_every", "log_every", "eval_episodes", "final_eval_episodes"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            if not is_int(value) or value < 1:
                 raise PagarBenchError(f"--{name.replace('_', '-')} must be a positive integer, got {value!r}")
         if not isinstance(self.algo_kwargs, dict):
             raise PagarBenchError(f"--algo-kwargs must be a JSON object, got {self.algo_kwargs!r}")
@@ -275,11 +221,11 @@ def _eval_seeds(config: LocomotionTrainConfig, count: int) -> list[int]:
     return [train_seed(config.seed, 99_000 + i) for i in range(count)]
 
 
-def _old_checkpoints(out: Path) -> list[Path]:
-    return sorted(out.glob(f".{CHECKPOINT}.*.old"))
-
-
 def _checkpoint_dir(out: Path) -> Path | None:
+    """The folder of the run's latest whole checkpoint in ``out`` (None: none). Only reads:
+    ``export`` and ``snapshots`` look at a folder another process may be training, so a
+    ``.checkpoint.*.old`` is read where it lies, not put back as
+    :func:`pagar_bench.files.clean_interrupted_writes` would (the next save removes it)."""
     from pagar_bench.files import load_json_limited
 
     target = out / CHECKPOINT
@@ -288,7 +234,7 @@ def _checkpoint_dir(out: Path) -> Path | None:
     # killed between the two renames of a checkpoint swap: the previous one is still whole.
     # Several may be left (killed so more than once); the one furthest on is the latest.
     best, best_steps = None, -1
-    for old in _old_checkpoints(out):
+    for old in sorted(out.glob(f".{CHECKPOINT}.*.old")):
         try:
             steps = int(load_json_limited(old / "state.json")["num_timesteps"])
         except (PagarBenchError, KeyError, TypeError, ValueError):
@@ -353,13 +299,14 @@ def _check_same_run(where: Path, ckpt: Path, state: dict, config: LocomotionTrai
             return "the whole observation" if dims is None else f"its first {dims} observation dimensions"
         raise PagarBenchError(
             f"{where} holds a run that read {reads(state.get('obs_dims'))}; {config.task}'s expert reads "
-            f"{reads(config.obs_dims())} now (train_locomotion.OBSERVATION_DIMS): train into another --out"
+            f"{reads(config.obs_dims())} now (OBSERVATION_DIMS in scripts/train_locomotion.py): "
+            "train into another --out"
         )
 
 
 def _save_checkpoint(model: Any, out: Path, config: LocomotionTrainConfig, wall_s: float, evals: list,
                      resumes: int, t_start: float, refills: list) -> None:
-    from pagar_bench.files import atomic_dir, write_json_atomic
+    from pagar_bench.files import atomic_dir, clean_interrupted_writes, write_json_atomic
 
     monitor = {"bytes": (out / MONITOR).stat().st_size, "t_start": t_start}
     with atomic_dir(out / CHECKPOINT) as tmp:
@@ -373,8 +320,7 @@ def _save_checkpoint(model: Any, out: Path, config: LocomotionTrainConfig, wall_
                                                "monitor": monitor, "refills": refills})
     # checkpoint/ is whole again: older ones left by a kill mid-swap (.old) and half-written
     # ones left by a kill mid-save (.tmp) are stale
-    for stale in [*_old_checkpoints(out), *out.glob(f".{CHECKPOINT}.*.tmp")]:
-        shutil.rmtree(stale, ignore_errors=True)
+    clean_interrupted_writes(out, names=[CHECKPOINT])
     _export_card(model, _snapshot_path(out, config, int(model.num_timesteps)),
                  _card(config, out, int(model.num_timesteps), evals, wall_s, None, config.obs_dims()), config)
 
@@ -452,7 +398,7 @@ def train_command(config: LocomotionTrainConfig, out: Path) -> str:
             flags.append(f"--{name.replace('_', '-')} {getattr(config, name)}")
     if config.algo_kwargs:
         flags.append(f"--algo-kwargs {shlex.quote(json.dumps(config.algo_kwargs))}")
-    return "python -m pagar_bench.experts.train_locomotion train " + " ".join(flags)
+    return f"{TRAINER} train " + " ".join(flags)
 
 
 def _card(config: LocomotionTrainConfig, out: Path, frames: int, evals: list, wall_s: float,
@@ -493,7 +439,7 @@ def _weights_return(frames: int, evals: list, result: dict | None) -> dict | Non
 def export_command(out: Path | str, step: int | None = None, name: str | None = None) -> str:
     """The command that installs the actor of the run in ``out`` (of checkpoint ``step``, as
     ``name``)."""
-    return (f"python -m pagar_bench.experts.train_locomotion export {shlex.quote(str(out))} --install"
+    return (f"{TRAINER} export {shlex.quote(str(out))} --install"
             + ("" if step is None else f" --step {step}") + ("" if name is None else f" --as {name}"))
 
 
@@ -592,7 +538,7 @@ def _train(config: LocomotionTrainConfig, out: Path, command: str | None, carry:
     import torch
 
     from pagar_bench.files import load_json_limited, write_json_atomic
-    from pagar_bench.provenance import git_commit
+    from pagar_bench.provenance import git_commit, versions
     from pagar_bench.tasks import train_seed
 
     torch.set_num_threads(1)
@@ -667,9 +613,6 @@ def _train(config: LocomotionTrainConfig, out: Path, command: str | None, carry:
              f"({config.eval_episodes} training-range seeds), {wall / 3600:.2f} h so far")
     final = _evaluate(model, config.task, _eval_seeds(config, config.final_eval_episodes), obs_dims)
     wall = wall_before + time.perf_counter() - start
-    import sb3_contrib
-    import stable_baselines3
-
     record = {
         "task": config.task,
         "algo": algo,
@@ -686,8 +629,7 @@ def _train(config: LocomotionTrainConfig, out: Path, command: str | None, carry:
         "refills": refills,
         "wall_s": round(wall, 1),
         "git_commit": git_commit(),
-        "versions": {"python": platform.python_version(), "stable-baselines3": stable_baselines3.__version__,
-                     "sb3-contrib": sb3_contrib.__version__, "torch": torch.__version__},
+        "versions": versions(("stable-baselines3", "sb3-contrib", "torch")),
     }
     write_json_atomic(out / "result.json", record)
     _log(f"done: {record['frames']:,} steps, final deterministic return {final:.1f}")
@@ -761,12 +703,13 @@ def export(out: str | Path, install: bool = False, weights_dir: str | Path | Non
                                   f"{', '.join(f'{h:,}' for h in have) or 'none'}")
         _, card = MLPActor.load(path)  # its card and hash check out before it goes anywhere
     if install:
-        from pagar_bench.files import write_json_atomic
+        from pagar_bench.files import atomic_file, write_json_atomic
 
         dest = Path(weights_dir or WEIGHTS_DIR)
         dest.mkdir(parents=True, exist_ok=True)
         installed = name or own
-        shutil.copyfile(path, dest / f"{installed}.safetensors")
+        with atomic_file(dest / f"{installed}.safetensors") as tmp:  # never a half-copied actor in the package
+            shutil.copyfile(path, tmp)
         if step is None:
             card = load_json_limited(path.with_suffix(".json"))
         write_json_atomic(dest / f"{installed}.json", installed_card(card, config, out, step, name))
@@ -852,7 +795,7 @@ def snapshots(out: str | Path, episodes: int = 20) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m pagar_bench.experts.train_locomotion",
+    parser = argparse.ArgumentParser(prog=TRAINER,
                                      description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("train", help="train or resume an expert (same command resumes)")
@@ -893,7 +836,7 @@ def main(argv: list[str] | None = None) -> int:
                 task=args.task, steps=args.steps, seed=args.seed, checkpoint_every=args.checkpoint_every,
                 log_every=args.log_every, eval_episodes=args.eval_episodes,
                 final_eval_episodes=args.final_eval_episodes, algo_kwargs=algo_kwargs)
-            command = "python -m pagar_bench.experts.train_locomotion " + " ".join(
+            command = f"{TRAINER} " + " ".join(
                 shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
             train(config, args.out, command=command, carry=args.carry)
         elif args.command == "resume":
