@@ -1,22 +1,60 @@
-"""Regenerate the tables in README.md from the recorded benchmark results.
+"""Regenerate the tables of README.md and docs/*.md from the recorded benchmark results.
 
-Every figure in the README comes from a JSON file written by a command of this repository:
-``benchmarks/results/*.json`` by the scripts in ``benchmarks/``, and
-``leaderboards/leaderboard.json`` by ``pagar-bench publish``; this fills the blocks between
-``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` markers. Run it after the commands
-that write those files, listed in the README under "Regenerating the numbers above" (each
-table also names the command that produced it).
+Every figure in the README and the docs comes from a JSON file written by a command of this
+repository: ``benchmarks/results/*.json`` by the scripts in ``benchmarks/``, and
+``leaderboards/leaderboard.json`` by ``pagar-bench publish``. This fills the blocks between
+``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` markers; :data:`PAGES` says which page
+holds each block (``TABLES`` says how each is made). Every page it scans (the README and
+every ``docs/*.md``) is checked for blocks it does not own: a block on the wrong page, or of
+a table no function makes, is reported instead of being left stale.
+
+Run it after the commands that write those files, listed in docs/benchmarking.md under
+"Regenerating every number" (each table also names the command that produced it):
+
+    python scripts/update_readme.py            # rewrite the pages whose blocks changed
+    python scripts/update_readme.py --check    # change nothing; exit 1 if a page is stale
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import posixpath
 import re
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
+LEADERBOARD = ROOT / "leaderboards" / "leaderboard.json"
+
+#: the page (relative to the repository root) that holds each generated block
+PAGES = {
+    "headline": "README.md",
+    "experts": "docs/tasks.md",
+    "experts_trained": "docs/tasks.md",
+    "sanity_bar": "docs/results.md",
+    "sanity_doorkey6": "docs/results.md",
+    "ablation_pagar": "docs/results.md",
+    "ablation_pagar_vail": "docs/results.md",
+    "sanity_hopper": "docs/results.md",
+    "transfer": "docs/results.md",
+    "view": "docs/performance.md",
+    "throughput": "docs/performance.md",
+    "leaderboard": "docs/benchmarking.md",
+}
+MARKER = re.compile(r"^<!-- table:([\w-]+) -->$", re.M)  # a block opens on a line of its own
+
+
+def scanned_pages(root: Path = ROOT) -> list[str]:
+    """The pages that may hold blocks: the README, every ``docs/*.md`` and each page of :data:`PAGES`."""
+    found = ["README.md"] + [p.relative_to(root).as_posix() for p in sorted((root / "docs").glob("*.md"))]
+    return list(dict.fromkeys(found + list(PAGES.values())))
+
+
+def link(page: str, path: str) -> str:
+    """``path`` (relative to the repository root) as a Markdown link target from ``page``."""
+    return posixpath.relpath(path, posixpath.dirname(page) or ".")
 
 
 def _load(name: str) -> dict | None:
@@ -47,7 +85,8 @@ def table_experts() -> str:
 
 
 def table_experts_trained() -> str:
-    """Issue 7's locomotion experts (and AntMaze): threshold, reference, what our expert reached."""
+    """The trained experts of the locomotion tasks (and AntMaze's, which steers the Ant's):
+    the success predicate, the field's reference return, what our expert reached."""
     from pagar_bench.tasks import spec
     from pagar_bench.tasks.continuous import LOCOMOTION_REFERENCES
 
@@ -98,11 +137,11 @@ def table_view() -> str:
             f"(load {v['machine']['load_avg_1min']:.1f}); produced by `python benchmarks/view_equivalence.py`.")
 
 
-def _sanity(preset: str, command: str, also: str = "") -> str:
+def _sanity(page: str, preset: str, command: str, also: str = "") -> str:
     data = _load(f"sanity_{preset}.json")
     if not data:
         return f"_no recorded runs yet: `{command}`_"
-    plot = f"\n\n![held-out success against frames](benchmarks/results/sanity_{preset}.png)" \
+    plot = f"\n\n![held-out success against frames]({link(page, f'benchmarks/results/sanity_{preset}.png')})" \
         if (RESULTS / f"sanity_{preset}.png").is_file() else ""
     return (data["table_markdown"] + f"\n\nSuccess = held-out success rate ({data.get('eval_episodes', 30)} episodes per checkpoint, "
             f"{data.get('final_eval_episodes', 100)} at the end, "
@@ -110,30 +149,88 @@ def _sanity(preset: str, command: str, also: str = "") -> str:
             f"in `benchmarks/results/sanity/runs/`." + plot)
 
 
-def table_leaderboard() -> str:
-    """The headline table of every published board (from leaderboards/leaderboard.json)."""
-    path = ROOT / "leaderboards" / "leaderboard.json"
-    if not path.is_file():
-        return ("_Nothing published yet: `bash scripts/leaderboard_smoke.sh` runs the first small sweep and "
-                "publishes it into `leaderboards/`._")
+def _leaderboard() -> dict | None:
+    return json.loads(LEADERBOARD.read_text()) if LEADERBOARD.is_file() else None
+
+
+_NOTHING_PUBLISHED = ("_Nothing published yet: `bash scripts/leaderboard_smoke.sh` runs the first small sweep and "
+                      "publishes it into `leaderboards/`._")
+
+
+def table_leaderboard(page: str) -> str:
+    """The ranking of every published board, and the minigrid suite's claims in full (from
+    leaderboards/leaderboard.json)."""
+    data = _leaderboard()
+    if not data:
+        return _NOTHING_PUBLISHED
     from pagar_bench import publish, stats
 
-    data = json.loads(path.read_text())
     parts = [f"**{stats.md_escape(suite)}**: {stats.md_escape(line)}\n" for suite, line in data.get("progress", {}).items()]
     for board in data["boards"]:
         tasks = ", ".join(stats.short_task(t) for t in board["tasks"])
         parts += stats.ranking_summary(board, f"**{stats.md_escape(board['title'])}** ({stats.md_escape(tasks)}; "
-                                              f"[full leaderboard](leaderboards/{board['suite']}.md)):")
+                                              f"[full leaderboard]({link(page, 'leaderboards/' + board['suite'] + '.md')})):")
     for board in data["boards"]:  # the paper's Figure 2 view of our runs
-        plot = f"plots/{publish.board_slug(board)}-tasks.png"
-        if board["suite"] == "minigrid" and board["quality"] == "optimal" and (ROOT / "leaderboards" / plot).is_file():
+        plot = f"leaderboards/plots/{publish.board_slug(board)}-tasks.png"
+        if board["suite"] == "minigrid" and board["quality"] == "optimal" and (ROOT / plot).is_file():
             parts += [f"![{stats.md_escape(board['title'])}: held-out success against protagonist frames, each task]"
-                      f"(leaderboards/{plot})", ""]
+                      f"({link(page, plot)})", ""]
     claims = stats.claims_markdown([b for b in data["boards"] if b["suite"] == "minigrid"], heading="####")
     if claims:
         parts += [claims, ""]
     return "\n".join(parts) + (f"\nFrom {data['runs']} run records in `leaderboards/runs/`, by `{data['command']}`; "
                                "the web page is `leaderboards/index.html`.")
+
+
+#: the columns of the headline's rankings (of ``stats.LEADERBOARD_COLUMNS``)
+HEADLINE_COLUMNS = ("rank", "algorithm", "acceptable runs", "IQM success [95% CI]", "seeds")
+
+
+def table_headline(page: str) -> str:
+    """The README's front-page board: the ``minigrid`` suite (the paper's MiniGrid grid) as far
+    as it is published, its rankings in brief, the paper's claim, its caveat and what our runs
+    say of it in short; the other suites by their progress line only."""
+    data = _leaderboard()
+    if not data:
+        return _NOTHING_PUBLISHED
+    from pagar_bench import stats
+
+    boards = [b for b in data["boards"] if b["suite"] == "minigrid" and b["quality"] == "optimal"]
+    if not boards:
+        return (f"_No board of the `minigrid` suite published yet: see [the leaderboards]"
+                f"({link(page, 'leaderboards/README.md')})._")
+    progress = data.get("progress", {})
+    parts = []
+    if "minigrid" in progress:
+        parts += [f"**minigrid** (the paper's MiniGrid grid): {stats.md_escape(progress['minigrid'])}", ""]
+    keep = [stats.LEADERBOARD_COLUMNS.index(c) for c in HEADLINE_COLUMNS]
+    for board in boards:
+        tasks = ", ".join(stats.short_task(t) for t in board["tasks"])
+        rows = [[row[i] for i in keep] for row in stats.leaderboard_rows(board)]
+        parts += [f"**{stats.md_escape(board['title'])}** ({stats.md_escape(tasks)}), ranked by IQM of the final "
+                  "held-out success rate:", "", stats.markdown_table(HEADLINE_COLUMNS, rows), ""]
+        if board["unranked"]:
+            parts += ["Not ranked: " + "; ".join(f"{stats.md_escape(u['algo'])} ({stats.md_escape(u['reason'])})"
+                                                 for u in board["unranked"]) + ".", ""]
+        waiting = stats.partial_tasks_text(board)
+        if waiting:
+            parts += [stats.md_escape(waiting), ""]
+    claims = [c for b in boards for c in b.get("claims", [])]
+    parts += ["> " + stats.md_escape(q) for q in dict.fromkeys(stats.claim_quote(c) for c in claims)]
+    if claims:
+        parts.append("")
+    parts += [line for caveat in stats.claim_caveats(claims) for line in (stats.md_escape(caveat), "")]
+    short = stats.claims_in_short(boards)
+    if short:
+        parts += [stats.md_escape(short), ""]
+    others = [f"`{stats.md_escape(b['suite'])}`" for b in data["boards"] if b["suite"] != "minigrid"]
+    others = ", ".join(dict.fromkeys(others))
+    return "\n".join(parts) + (
+        f"From {data['runs']} run records in `leaderboards/runs/`, by `{data['command']}`. Every board in full "
+        f"(intervals, per-task tables, probability of improvement, plots, every claim reading"
+        + (f"; the other suites, {others}" if others else "") + "): "
+        f"[leaderboards/README.md]({link(page, 'leaderboards/README.md')}), and the web page "
+        f"[leaderboards/index.html]({link(page, 'leaderboards/index.html')}).")
 
 
 def table_throughput() -> str:
@@ -167,10 +264,13 @@ def table_transfer() -> str:
                         f"{r['seeds']} |")
         source = c.get("rewards", "the quality-bar runs'")
         source = "the quality-bar runs' rewards" if source == "the quality-bar runs'" else f"the rewards in `{source}`"
+        seeds = c.get("seeds") or []
+        runs = f", the rewards of the runs of seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}" \
+            if seeds else ""
         out.append("\n".join(rows) + f"\n\nA fresh SB3 PPO trained for {c['frames']:,} frames on {t['task']} with the "
-                   f"saved reward alone ({c['demos']} demos behind each reward, {c['episodes']} held-out episodes "
-                   "each); controls: the task's own sparse reward and a constant cost of -1 per step. Produced by "
-                   f"`python benchmarks/transfer.py` from {source}.")
+                   f"saved reward alone ({c['demos']} demos behind each reward{runs}, {c['episodes']} held-out "
+                   "episodes each); controls: the task's own sparse reward and a constant cost of -1 per step. "
+                   f"Produced by `python benchmarks/transfer.py` from {source}.")
     return "\n\n".join(out)
 
 
@@ -202,38 +302,83 @@ def table_ablation(name: str) -> str:
             f"Produced by `{t['command']}`.")
 
 
+#: how each block is made: name -> function of the page it goes on (for its links)
 TABLES = {
-    "experts": table_experts,
-    "experts_trained": table_experts_trained,
-    "view": table_view,
-    "sanity_bar": lambda: _sanity("bar", "python benchmarks/sanity.py"),
-    "sanity_doorkey6": lambda: _sanity("doorkey6", "python benchmarks/sanity.py --preset doorkey6",
-                                       " (its cells are the leaderboard's: `... --preset doorkey6 --import-from "
-                                       "runs/minigrid --table-only` copies them from there)"),
-    "sanity_hopper": lambda: _sanity("hopper", "python benchmarks/sanity.py --preset hopper"),
+    "headline": table_headline,
+    "experts": lambda page: table_experts(),
+    "experts_trained": lambda page: table_experts_trained(),
+    "view": lambda page: table_view(),
+    "sanity_bar": lambda page: _sanity(page, "bar", "python benchmarks/sanity.py"),
+    "sanity_doorkey6": lambda page: _sanity(page, "doorkey6", "python benchmarks/sanity.py --preset doorkey6",
+                                            " (its cells are the leaderboard's: `... --preset doorkey6 --import-from "
+                                            "runs/minigrid --table-only` copies them from there)"),
+    "sanity_hopper": lambda page: _sanity(page, "hopper", "python benchmarks/sanity.py --preset hopper"),
     "leaderboard": table_leaderboard,
-    "throughput": table_throughput,
-    "transfer": table_transfer,
-    "ablation_pagar": lambda: table_ablation("pagar-gail-doorkey6-1demo"),
-    "ablation_pagar_vail": lambda: table_ablation("pagar-vail-doorkey6-1demo"),
+    "throughput": lambda page: table_throughput(),
+    "transfer": lambda page: table_transfer(),
+    "ablation_pagar": lambda page: table_ablation("pagar-gail-doorkey6-1demo"),
+    "ablation_pagar_vail": lambda page: table_ablation("pagar-vail-doorkey6-1demo"),
 }
 
 
-def render(text: str, warn=lambda message: print(message, file=sys.stderr)) -> str:
-    """``text`` (the README) with every table block filled from the recorded results."""
+def _default_warn(message: str) -> None:
+    print(message, file=sys.stderr)
+
+
+def render(text: str, page: str = "README.md", warn=_default_warn) -> str:
+    """``text``, the page ``page`` (relative to the repository root), with every block
+    :data:`PAGES` puts there filled from the recorded results. ``warn`` is told of each such
+    block the page lacks, and of each block it holds that belongs elsewhere or to no table
+    (those are left as they are)."""
+    for name in MARKER.findall(text):
+        if name not in TABLES:
+            warn(f"{page} has a table:{name} block, but no table is called {name} (scripts/update_readme.py TABLES)")
+        elif PAGES.get(name) != page:
+            warn(f"{page} has a table:{name} block, which belongs in {PAGES.get(name)}")
     for name, fn in TABLES.items():
+        if PAGES.get(name) != page:
+            continue
         pattern = re.compile(rf"(<!-- table:{name} -->\n)(?:.*?\n)?(<!-- /table:{name} -->)", re.S)
         if not pattern.search(text):
-            warn(f"README.md has no table:{name} block")
+            warn(f"{page} has no table:{name} block")
             continue
-        text = pattern.sub(lambda m: m.group(1) + fn() + "\n" + m.group(2), text)
+        text = pattern.sub(lambda m: m.group(1) + fn(page) + "\n" + m.group(2), text)
     return text
 
 
-def main() -> int:
-    readme = ROOT / "README.md"
-    readme.write_text(render(readme.read_text()))
-    return 0
+def render_pages(root: Path = ROOT, warn=_default_warn) -> dict[str, tuple[str, str]]:
+    """Every scanned page as ``{page: (its text, the text with its blocks regenerated)}``."""
+    out = {}
+    for page in scanned_pages(root):
+        path = root / page
+        if not path.is_file():
+            warn(f"{page} is missing: it should hold the blocks {', '.join(n for n, p in PAGES.items() if p == page)}")
+            continue
+        text = path.read_text()
+        out[page] = (text, render(text, page, warn))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--check", action="store_true",
+                        help="write nothing; list the pages whose blocks are stale and exit 1 if any is")
+    args = parser.parse_args(argv)
+    problems: list[str] = []
+
+    def warn(message: str) -> None:
+        problems.append(message)
+        _default_warn(message)
+
+    stale = []
+    for page, (old, new) in render_pages(warn=warn).items():
+        if new != old:
+            stale.append(page)
+            if not args.check:
+                (ROOT / page).write_text(new)
+    for page in stale:
+        print(f"{page}: {'stale' if args.check else 'updated'}", file=sys.stderr)
+    return 1 if problems or (args.check and stale) else 0
 
 
 if __name__ == "__main__":

@@ -1,8 +1,8 @@
-"""What is committed under ``leaderboards/`` and in the README's tables is what the repository's
-commands make of the committed results, so no figure there can be typed in or left stale:
-``pagar-bench publish`` regenerates every leaderboard file from ``leaderboards/runs/`` alone,
-and ``scripts/update_readme.py`` every README table from ``benchmarks/results/`` and
-``leaderboards/leaderboard.json``.
+"""What is committed under ``leaderboards/`` and in the tables of the README and ``docs/`` is what
+the repository's commands make of the committed results, so no figure there can be typed in
+or left stale: ``pagar-bench publish`` regenerates every leaderboard file from
+``leaderboards/runs/`` alone, and ``scripts/update_readme.py`` every table of the README and
+of ``docs/*.md`` from ``benchmarks/results/`` and ``leaderboards/leaderboard.json``.
 
 Both read the files as committed (``HEAD``) when the tests run in a git checkout: a sweep
 publishing beside them changes the working tree's ``leaderboards/`` at any moment, and a
@@ -22,7 +22,7 @@ from script_modules import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 #: what the two commands read and write
-PUBLISHED = ("leaderboards", "benchmarks/results", "README.md", "scripts/update_readme.py")
+PUBLISHED = ("leaderboards", "benchmarks/results", "README.md", "docs", "scripts/update_readme.py")
 
 
 @pytest.fixture(scope="module")
@@ -62,11 +62,21 @@ def test_the_committed_leaderboards_are_what_publish_makes_of_their_runs(committ
                        "`pagar-bench publish leaderboards --out leaderboards` makes of leaderboards/runs")
 
 
-def test_the_readme_tables_are_what_update_readme_makes_of_the_recorded_results(committed):
+def test_the_readme_and_docs_tables_are_what_update_readme_makes_of_the_recorded_results(committed):
     script = committed / "scripts" / "update_readme.py"  # its ROOT: the committed files
     update_readme = load_script(script)
     missing = []
-    text = (committed / "README.md").read_text()
-    assert update_readme.render(text, warn=missing.append) == text, \
-        "the committed README's tables are stale: run `python scripts/update_readme.py` and commit it"
-    assert not missing and len(update_readme.TABLES) >= 10  # every table has its block
+    pages = update_readme.render_pages(committed, warn=missing.append)
+    stale = [page for page, (text, made) in pages.items() if made != text]
+    assert not stale, (f"{stale}: the committed tables are stale: run `python scripts/update_readme.py` and "
+                       "commit what it changed")
+    # every table has its block, on its page and nowhere else
+    assert not missing, missing
+    assert len(update_readme.TABLES) >= 10 and set(update_readme.TABLES) == set(update_readme.PAGES)
+    holders = {name: [page for page, (text, _) in pages.items() if f"<!-- table:{name} -->\n" in text]
+               for name in update_readme.TABLES}
+    assert holders == {name: [page] for name, page in update_readme.PAGES.items()}, holders
+    # the README holds the headline board; the detail went to the docs pages
+    assert update_readme.PAGES["headline"] == "README.md"
+    assert {page for page in update_readme.PAGES.values() if page != "README.md"} >= {
+        "docs/tasks.md", "docs/results.md", "docs/performance.md", "docs/benchmarking.md"}
