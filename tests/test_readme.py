@@ -98,7 +98,8 @@ def test_readme_python_blocks_run_as_written(tmp_path, monkeypatch):
     # block 2: a PAGAR-GAIL learner (one rollout here), its protagonist, saved with its reward
     trained, policy = shown_by_block[1][:2]
     learner = ns["learner"]
-    assert trained is learner and type(learner).__name__ == "PAGARGAIL" and learner.frames > 0
+    assert trained is learner and type(learner).__name__ == "PAGAR" and learner.algo == "pagar-gail"
+    assert learner.frames > 0
     assert isinstance(policy, PPO) and policy is learner.policy
     assert (tmp_path / "runs/pagar/learner.json").is_file() and (tmp_path / "runs/pagar/reward").is_dir()
     obs, _ = gym.make("PAGAR/DoorKey-5x5-v0").reset(seed=0)
@@ -114,8 +115,9 @@ def test_readme_python_blocks_run_as_written(tmp_path, monkeypatch):
     _, r, _, infos = venv.step(np.zeros(venv.num_envs, dtype=np.int64))
     assert np.isfinite(r).all() and (r <= 0).all()  # a cost: log(1-D) <= 0
     assert all(info["original_reward"] == 0.0 for info in infos)  # the env's own reward, kept aside
-    (result,) = shown_by_block[2]
-    assert result.episodes == 100 and 0.0 <= result.success_rate <= 1.0
+    learned, result = shown_by_block[2]
+    assert learned is agent
+    assert result.episodes == 100 and 0.0 <= result.success_rate <= 1.0 and result.task == "PAGAR/DoorKey-5x5-v0"
 
 
 def test_docs_tasks_python_blocks_run_as_written(tmp_path, monkeypatch):
