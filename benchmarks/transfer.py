@@ -19,7 +19,7 @@ else. A learned reward is only informative where it beats the constant cost.
 
 One JSON per retrain in ``benchmarks/results/transfer/`` (finished ones are skipped; one made
 with other settings than the command's is refused, not mixed into its table), the
-table in ``benchmarks/results/transfer.json`` for DoorKey-5x5 (the README's) and in
+table in ``benchmarks/results/transfer.json`` for DoorKey-5x5 (docs/results.md's first) and in
 ``transfer_<task>.json`` for any other task. Rewards learned from another demonstration count
 than 10 (``--demos 1``) have their own retrains (``..__1demos__..``) and table
 (``transfer_<task>_1demos.json``); the two controls use no demonstrations and serve every count.
@@ -85,7 +85,7 @@ def cell_name(task: str, cell: dict, demos: int = DEFAULT_DEMOS) -> str:
 
 
 def table_path(results: Path, task: str, demos: int = DEFAULT_DEMOS) -> Path:
-    """Where a task's table goes: ``transfer.json`` for the README's DoorKey-5x5 (10 demos),
+    """Where a task's table goes: ``transfer.json`` for docs/results.md's DoorKey-5x5 (10 demos),
     ``transfer_<task>.json`` otherwise, ``_<n>demos`` added for another count."""
     short = task.split("/")[-1]
     if demos != DEFAULT_DEMOS:

@@ -1,24 +1,24 @@
 #!/usr/bin/env bash
-# The paper's MiniGrid leaderboard (issue 8): suites minigrid (DoorKey-6x6 and
+# The paper's MiniGrid leaderboard: suites minigrid (DoorKey-6x6 and
 # SimpleCrossingS9N1, 1 and 10 demos) and minigrid-transfer (S9N1's demos, learned on S9N2,
 # S9N3, FourRooms), all six algorithms, as resumable sweeps in an order that gives a useful
 # board early: 5 seeds of each stage first (one task at a time), then seeds 5-9. Each finished
 # run is published into leaderboards/ as it lands (sweep --publish-to); after every stage the
-# README's tables are refreshed; commit what landed.
+# tables of the README and docs/ are refreshed; commit what landed.
 #
 # Days on 2 cores. Kill it at any moment (Ctrl-C, kill -9) and run it again: finished runs are
 # never redone, the runs in flight resume from their last checkpoint. Extra arguments go to
 # every sweep (e.g. --workers 1, --dry-run). For records that name a clean commit, run it
 # from a checkout nobody edits (e.g. a `git worktree`), with PAGAR_BENCH_RESULTS (the results
-# folder) and PAGAR_BENCH_LEADERBOARDS (where to publish; the README is refreshed only when
+# folder) and PAGAR_BENCH_LEADERBOARDS (where to publish; README and docs/ are refreshed only when
 # that is this checkout's leaderboards/) pointing into the working checkout.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
 RESULTS="${PAGAR_BENCH_RESULTS:-runs}"
 OUT="${PAGAR_BENCH_LEADERBOARDS:-leaderboards}"
 case " $* " in *" --dry-run "*) dry=1 ;; *) dry=0 ;; esac
-# each finished run is published into $OUT as it lands (commit it from there); after a stage, the README's tables
-# are refreshed from it
+# each finished run is published into $OUT as it lands (commit it from there); after a stage, the tables of the
+# README and docs/ are refreshed from it
 if [ "$dry" = 1 ]; then each=(); else each=(--publish-to "$OUT"); fi
 refresh_readme() {
     if [ "$dry" = 0 ] && [ "$OUT" = leaderboards ]; then python scripts/update_readme.py; fi
@@ -60,4 +60,4 @@ for seeds in 0-4 5-9; do
         refresh_readme
     done
 done
-git -C "$(dirname "$OUT")" status --short "$OUT" README.md
+git -C "$(dirname "$OUT")" status --short "$OUT" README.md docs

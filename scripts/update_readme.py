@@ -12,7 +12,7 @@ Run it after the commands that write those files, listed in docs/benchmarking.md
 "Regenerating every number" (each table also names the command that produced it):
 
     python scripts/update_readme.py            # rewrite the pages whose blocks changed
-    python scripts/update_readme.py --check    # change nothing; exit 1 if a page is stale
+    python scripts/update_readme.py --check    # change nothing; exit 1 if a page is stale or a block misplaced
 """
 
 from __future__ import annotations
@@ -362,7 +362,7 @@ def render_pages(root: Path = ROOT, warn=_default_warn) -> dict[str, tuple[str, 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--check", action="store_true",
-                        help="write nothing; list the pages whose blocks are stale and exit 1 if any is")
+                        help="write nothing; list the pages whose blocks are stale or misplaced and exit 1 if any is")
     args = parser.parse_args(argv)
     problems: list[str] = []
 
@@ -378,7 +378,9 @@ def main(argv: list[str] | None = None) -> int:
                 (ROOT / page).write_text(new)
     for page in stale:
         print(f"{page}: {'stale' if args.check else 'updated'}", file=sys.stderr)
-    return 1 if problems or (args.check and stale) else 0
+    # writing, a block it could not place is reported and the rest still written (the sweep
+    # scripts call this after every stage and must not stop on it); --check fails on either
+    return 1 if args.check and (problems or stale) else 0
 
 
 if __name__ == "__main__":
