@@ -20,6 +20,7 @@ from pagar_bench.policy import as_action_fn
 from pagar_bench.tasks import eval_seeds, spec
 from pagar_bench.tasks.seeds import kind_of
 from pagar_bench.tasks.spec import TaskSpec
+from pagar_bench.wrappers.success import SuccessInfo
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -67,8 +68,6 @@ class EvaluationResult:
 
 def _with_success_info(env: gym.Env, task: TaskSpec) -> gym.Env:
     """``env`` itself if it already reports ``is_success``, else wrapped so it does."""
-    from pagar_bench.wrappers.success import SuccessInfo
-
     inner = env
     while isinstance(inner, gym.Wrapper):
         if isinstance(inner, SuccessInfo):

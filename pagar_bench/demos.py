@@ -12,6 +12,7 @@ stored as UTF-8 bytes. Nothing is ever pickled or unpickled.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import math
 import os
@@ -23,9 +24,10 @@ from typing import Any, Iterator, Sequence
 import gymnasium as gym
 import numpy as np
 
-from pagar_bench import spaces as space_desc
+from pagar_bench import __version__, spaces as space_desc
 from pagar_bench.acceptance import EpisodeTrace, play_episode
 from pagar_bench.errors import CorruptFileError, PagarBenchError, UntrustedFileError
+from pagar_bench.experts import expert_class
 from pagar_bench.files import ARCHIVE_ERRORS, atomic_file, parse_json_limited
 from pagar_bench.policy import add_noise, as_action_fn
 from pagar_bench.provenance import versions
@@ -504,11 +506,6 @@ def noisy_epsilon(action_space: gym.Space) -> float:
 
 def expert_fingerprint(task: TaskSpec) -> str:
     """A short hash of the source of the task's expert (part of the demo cache key)."""
-    import hashlib
-    import inspect
-
-    from pagar_bench.experts import expert_class
-
     if task.expert is None:
         return "noexpert"
     cls = expert_class(task.expert)
@@ -529,8 +526,6 @@ def load(task_id: str | TaskSpec, episodes: int = 10, quality: str = "optimal", 
     """
     task = spec(task_id)
     _check_quality(quality)
-    from pagar_bench import __version__
-
     # the expert's source is part of the key: a changed expert never serves stale demos
     name = (f"{task.id.replace('/', '__')}__{quality}__{episodes}ep__seed{seed}__v{__version__}"
             f"__{expert_fingerprint(task)}.npz")

@@ -1,8 +1,8 @@
 """The networks shared by policies and rewards: the paper's MiniGrid encoder and MLPs.
 
 The same encoder reads the 7x7x3 symbolic egocentric view in the actor, the critic and
-the discriminator (ALGORITHMS.md, "Reference settings"); flat Box observations (MuJoCo,
-flattened goal envs) go through 2x100 tanh MLPs. :func:`policy_kwargs_for` hands the
+the discriminator (the paper's reference settings: ``docs/algorithms/ppo.md``); flat Box
+observations (MuJoCo, flattened goal envs) go through 2x100 tanh MLPs. :func:`policy_kwargs_for` hands the
 paper's settings to any Stable-Baselines3 algorithm.
 """
 

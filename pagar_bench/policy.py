@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from pagar_bench.errors import PagarBenchError
+from pagar_bench.experts import make_expert
 
 ActionFn = Callable[[Any], Any]
 
@@ -30,8 +31,6 @@ def as_action_fn(policy: Any, env: gym.Env, task: Any = None, deterministic: boo
     """
     if isinstance(policy, str):
         if policy == "expert":
-            from pagar_bench.experts import make_expert
-
             if task is None:
                 raise PagarBenchError("policy='expert' needs the task whose expert to use")
             return make_expert(task, env)

@@ -25,8 +25,12 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
+from pagar_bench.algorithms import ALGORITHMS, learner_class
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.records import cell_name
+from pagar_bench.tasks import spec
+from pagar_bench.tasks.seeds import MAX_RUN_SEED
+from pagar_bench.tasks.suites import CUSTOM, SUITES, suites_of, suite as get_suite
 
 BACKENDS = ("local", "ray")
 
@@ -86,16 +90,13 @@ def parse_int_list(text: str, what: str = "value") -> list[int]:
 
 
 def _learner_fields(algo: str) -> set[str]:
-    from pagar_bench.algorithms import learner_class
 
     return {f.name for f in dataclasses.fields(learner_class(algo).Config)}
 
 
 def grid(config: SweepConfig) -> list[Cell]:
     """Every cell of the sweep, seeds outermost; bad names and settings raise here, before anything runs."""
-    from pagar_bench.tasks import spec
-    from pagar_bench.tasks.suites import suite as get_suite
-    from pagar_bench.training import RunConfig
+    from pagar_bench.training import RunConfig  # training imports torch; a sweep's driver need not
 
     s = get_suite(config.suite) if config.suite else None
     tasks = [spec(t).id for t in (config.tasks or (list(s.tasks) if s else []))]
@@ -106,8 +107,8 @@ def grid(config: SweepConfig) -> list[Cell]:
     seeds = list(config.seeds or (s.seeds if s else [RunConfig.seed]))
     if any(n < 1 for n in demos):
         raise PagarBenchError(f"demonstration counts must be at least 1, got {demos}")
-    if any(not 0 <= k < 10_000 for k in seeds):
-        raise PagarBenchError(f"seeds must be in [0, 9999] (the seed scheme's range), got {seeds}")
+    if any(not 0 <= k <= MAX_RUN_SEED for k in seeds):
+        raise PagarBenchError(f"seeds must be in [0, {MAX_RUN_SEED}] (the seed scheme's range), got {seeds}")
     if config.backend not in BACKENDS:
         raise PagarBenchError(f"unknown backend {config.backend!r}; choose one of {', '.join(BACKENDS)}")
     fields = {a: _learner_fields(a) for a in algos}
@@ -155,7 +156,6 @@ def settings_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any,
 
     A field missing from an older record counts as its default (RunConfig grew since).
     """
-    from pagar_bench.tasks import spec
 
     defaults = dataclasses.asdict(type(wanted)(algo=wanted.algo, task=wanted.task))
     want = json.loads(json.dumps(dataclasses.asdict(wanted)))
@@ -181,8 +181,6 @@ def learner_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any, 
     (the config grew since) is compared with the value the config class says runs had
     before it existed (its ``ADDED_FIELDS``), and not compared when it does not say (nor
     when the record has no learner config at all)."""
-    from pagar_bench.algorithms import learner_class
-    from pagar_bench.tasks import spec
 
     config = learner_class(wanted.algo).default_config(spec(wanted.task))
     if wanted.overrides:
@@ -239,9 +237,6 @@ def record_placement(record: dict[str, Any]) -> tuple[str, str]:
 
 @functools.lru_cache(maxsize=4096)
 def _record_placement(key: str, task: str, demo_task: str | None) -> tuple[str, str]:
-    from pagar_bench.algorithms import ALGORITHMS
-    from pagar_bench.tasks import spec
-    from pagar_bench.tasks.suites import CUSTOM, SUITES, suites_of
 
     run, learner_config = json.loads(key)
     ours = run["algo"] in ALGORITHMS

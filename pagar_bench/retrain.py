@@ -16,9 +16,13 @@ import torch
 
 from pagar_bench.acceptance import evaluate
 from pagar_bench.errors import PagarBenchError
+from pagar_bench.files import check_writable, write_json_atomic
 from pagar_bench.networks import policy_kwargs_for
+from pagar_bench.reward import TRANSFORMS, LearnedReward
 from pagar_bench.tasks import spec, train_seed
 from pagar_bench.tasks.spec import TaskSpec
+from pagar_bench.vec_env import make_task_vec_env
+from pagar_bench.wrappers.learned_reward import VecLearnedReward
 
 # name -> (module, class, policy, on-policy)
 SB3_ALGOS: dict[str, tuple[str, str, str, bool]] = {
@@ -34,7 +38,7 @@ SB3_ALGOS: dict[str, tuple[str, str, str, bool]] = {
     "recurrentppo": ("sb3_contrib", "RecurrentPPO", "MlpLstmPolicy", True),
 }
 
-# The paper's PPO settings on MiniGrid (ALGORITHMS.md); other algorithms keep SB3's defaults.
+# The paper's PPO settings on MiniGrid (docs/algorithms/ppo.md); other algorithms keep SB3's defaults.
 _MINIGRID_PPO = dict(n_steps=128, batch_size=256, n_epochs=4, learning_rate=1e-3, gamma=0.99, gae_lambda=0.95,
                      ent_coef=0.01, vf_coef=0.5, clip_range=0.2)
 
@@ -71,31 +75,21 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
     logit pays it for (s, a) the discriminator last saw rarely, so wandering can pay
     better than finishing; a cost only pays for ending the episode well. Whether a reading
     transfers is an empirical question per reward: ``benchmarks/transfer.py`` measures
-    both against a constant cost (first checks on DoorKey-5x5: one PAGAR-GAIL reward went
-    from 0.00 as trained to 0.98 as a cost, another stayed at 0.00 both ways).
+    both against a constant cost (the results: ``docs/results.md``).
 
     Returns a record with the held-out success rate under the task's own predicate.
     """
-    from pagar_bench.reward import LearnedReward
-    from pagar_bench.training import write_json_atomic
-    from pagar_bench.vec_env import make_task_vec_env
-    from pagar_bench.wrappers.learned_reward import VecLearnedReward
-
     torch.set_num_threads(1)
     task = spec(task)
     if algo not in SB3_ALGOS:
         raise PagarBenchError(f"unknown SB3 algorithm {algo!r}; choose one of {', '.join(SB3_ALGOS)}")
     if out is not None:
-        from pagar_bench.files import check_writable
-
         check_writable(out)  # a read-only or full folder fails now, not after the training
     on_policy = SB3_ALGOS[algo][3]
     n_envs = n_envs or (16 if on_policy and task.family == "minigrid" else (4 if on_policy else 1))
     venv = make_task_vec_env([task.make for _ in range(n_envs)])
     reward = LearnedReward.load(reward_dir, env=venv)  # refuses a reward of other spaces
     if transform is not None:
-        from pagar_bench.reward import TRANSFORMS
-
         if not hasattr(reward, "transform") or reward.kind != "state-action":
             raise PagarBenchError(f"transform applies to discriminator rewards (kind state-action); "
                                   f"{reward_dir} holds a {reward.kind!r} reward")

@@ -62,6 +62,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from gymnasium import spaces
 
 from pagar_bench import demos as demos_module
 from pagar_bench.acceptance import evaluate
@@ -119,8 +120,6 @@ def default_eval_deterministic(task: str | Any) -> bool:
 
 @functools.lru_cache(maxsize=None)
 def _box_actions(task_id: str) -> bool:
-    from gymnasium import spaces
-
     t = spec(task_id)
     env = t.make()
     try:

@@ -114,7 +114,7 @@ def table_experts_trained() -> str:
     counts = sorted({measured[f"PAGAR/{n}-v0"]["episodes"] for n in names if f"PAGAR/{n}-v0" in measured})
     seeds = f"{', '.join(map(str, counts))} held-out evaluation seeds per expert" if counts else "Held-out evaluation seeds"
     return ("\n".join(rows) + f"\n\n{seeds}, deterministic actions. Experts are trained by "
-            "`python -m pagar_bench.experts.train_locomotion train --task ID --out runs/experts/NAME` (TQC; SAC "
+            "`python scripts/train_locomotion.py train --task ID --out runs/experts/NAME` (TQC; SAC "
             "for Ant; ARS with a linear policy for Swimmer; rl-baselines3-zoo's hyperparameters, 1M steps, 2M for "
             "ARS; the expert's name says which) and shipped with "
             "`... export runs/experts/NAME --install` (its latest checkpoint; `--step N`: the actor checkpoint N left, "

@@ -50,7 +50,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                            activation="relu"),
     },
     "fast": {
-        # 16 envs, one update of 128 + 128 per vec-env step (16 frames): see the module docstring
+        # 16 envs, one update of 128 + 128 per vec-env step (16 frames): docs/algorithms/iq_learn.md
         "minigrid": dict(n_envs=16, batch_size=128),
         # 4 envs, one update of 256 + 256 per vec-env step (4 frames); LS-IQ's absorbing value
         "continuous": dict(n_envs=4, absorbing="min"),
@@ -132,7 +132,7 @@ class IQLearnConfig:
         """The settings for the task's family: discrete MiniGrid, or continuous MuJoCo and others.
 
         ``preset="authors"``: the authors' settings of that family; ``"fast"`` (the default):
-        ours, which differ from them where the module docstring says so and why.
+        ours, which differ from them where ``docs/algorithms/iq_learn.md`` says so and why.
         """
         if preset not in PRESETS:
             raise PagarBenchError(f"unknown IQ-Learn preset {preset!r}; choose one of {', '.join(PRESETS)}")
@@ -260,12 +260,6 @@ def concat_batches(expert: dict[str, torch.Tensor], online: dict[str, torch.Tens
     is_expert = torch.cat([torch.zeros(online["obs"].shape[0], dtype=torch.bool),
                            torch.ones(expert["obs"].shape[0], dtype=torch.bool)])
     return batch, is_expert
-
-
-@torch.no_grad()
-def update_target(net: nn.Module, target: nn.Module, tau: float) -> None:
-    """theta' <- tau theta + (1 - tau) theta' (a hard copy when tau = 1)."""
-    torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), tau)
 
 
 @torch.no_grad()

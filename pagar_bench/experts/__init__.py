@@ -14,6 +14,7 @@ from typing import Any, Callable
 import gymnasium as gym
 
 from pagar_bench.errors import PagarBenchError
+from pagar_bench.tasks import spec
 
 # name -> "module:Class"
 EXPERTS: dict[str, str] = {
@@ -42,8 +43,6 @@ def expert_class(name: str) -> type:
 
 def expert_available(task: Any) -> bool:
     """Whether ``task`` has an expert that can act now (a trained one needs its shipped weights)."""
-    from pagar_bench.tasks import spec
-
     task = spec(task)
     if task.expert is None:
         return False
@@ -52,8 +51,6 @@ def expert_available(task: Any) -> bool:
 
 def make_expert(task: Any, env: gym.Env) -> Callable[[Any], Any]:
     """The expert of ``task`` (an id or a TaskSpec) acting in ``env``."""
-    from pagar_bench.tasks import spec
-
     task = spec(task)
     if task.expert is None:
         raise PagarBenchError(

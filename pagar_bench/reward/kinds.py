@@ -1,0 +1,358 @@
+"""The kinds of learned reward (``REWARD_KINDS``; loading looks the name up and imports nothing).
+
+- ``"state-action"`` (:class:`StateActionReward`): the GAIL/VAIL discriminator, the reward
+  read off its logit;
+- ``"state"`` (:class:`StateReward`): r(s), f-IRL's;
+- ``"soft-q"`` (:class:`SoftQReward`): IQ-Learn's implicit reward
+  r(s, a, s') = Q(s, a) - gamma (1 - terminated) V(s'), discrete actions;
+- ``"soft-q-continuous"`` (:class:`ContinuousSoftQReward`): the same for Box actions, with
+  V(s') from IQ-Learn's SAC actor.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from torch import nn
+
+from pagar_bench.errors import PagarBenchError
+from pagar_bench.networks import MLP
+from pagar_bench.reward.base import ACTIVATIONS, TRANSFORMS, LearnedReward, register_kind, reward_from_logits
+from pagar_bench.reward.card import check_alpha, check_choice, is_positive_int
+
+
+@register_kind
+class StateActionReward(LearnedReward):
+    """GAIL/VAIL discriminator D(s, a) = sigmoid(logit) = P(agent | s, a); the reward is read off the logit.
+
+    ``encoder(s)`` concatenated with the action (one-hot when discrete) goes through an MLP to
+    the logit. Train :meth:`logits` with BCE, agent label 1 and expert label 0.
+
+    With ``bottleneck=k`` (VAIL) the MLP outputs the mean and log-variance of a k-dim code
+    z (:meth:`encode`) and a linear layer scores z (:meth:`discriminate`); the reward uses
+    the mean.
+
+    Args:
+        hidden: hidden sizes (default: 64 for MiniGrid views, 100, 100 for flat Boxes).
+        activation: ``"tanh"`` (the paper's), ``"relu"`` or ``"elu"``.
+        transform: one of ``TRANSFORMS`` (see :func:`reward_from_logits`).
+        bottleneck: VAIL's latent size, or ``None`` for GAIL.
+        **common: see :class:`LearnedReward`.
+    """
+
+    kind = "state-action"
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        *,
+        hidden: Sequence[int] | None = None,
+        activation: str = "tanh",
+        transform: str = "log(1-D)-log(D)",
+        bottleneck: int | None = None,
+        **common: Any,
+    ):
+        super().__init__(observation_space, action_space, **common)
+        self._set_network_options(hidden, activation)
+        self.transform = check_choice("transform", transform, TRANSFORMS)
+        if bottleneck is not None and not is_positive_int(bottleneck):
+            raise PagarBenchError(f"bottleneck must be a positive integer or None, got {bottleneck!r}")
+        self.bottleneck = bottleneck
+        in_dim = self.feature_dim + self._action_dim()
+        out_dim = 1 if bottleneck is None else 2 * bottleneck
+        self.trunk = MLP(in_dim, self.hidden, out_dim, ACTIVATIONS[activation])
+        self.head = nn.Linear(bottleneck, 1) if bottleneck is not None else None
+
+    def architecture(self) -> dict[str, Any]:
+        return {
+            "hidden": list(self.hidden),
+            "activation": self.activation,
+            "transform": self.transform,
+            "bottleneck": self.bottleneck,
+        }
+
+    def encode(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """VAIL's encoder E(z | s, a): mean and log-variance, each ``(batch, bottleneck)``."""
+        if self.bottleneck is None:
+            raise PagarBenchError("encode: this discriminator has no bottleneck (build it with bottleneck=k for VAIL)")
+        out = self.trunk(torch.cat([self.features(obs), self.encode_actions(actions)], 1))
+        return out[:, : self.bottleneck], out[:, self.bottleneck :]
+
+    def discriminate(self, z: torch.Tensor) -> torch.Tensor:
+        """VAIL's discriminator on codes z: logits ``(batch,)``."""
+        if self.head is None:
+            raise PagarBenchError(
+                "discriminate: this discriminator has no bottleneck (build it with bottleneck=k for VAIL)"
+            )
+        return self.head(z).squeeze(-1)
+
+    def logits(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Discriminator logits ``(batch,)``, sigmoid(logit) = P(agent); VAIL uses the code's mean."""
+        if self.bottleneck is not None:
+            mean, _ = self.encode(obs, actions)
+            return self.discriminate(mean)
+        return self.trunk(torch.cat([self.features(obs), self.encode_actions(actions)], 1)).squeeze(-1)
+
+    def raw_reward(self, obs, actions, next_obs, terminated):
+        return reward_from_logits(self.logits(obs, actions), self.transform)
+
+
+@register_kind
+class StateReward(LearnedReward):
+    """A state-only reward r(s) (f-IRL): ``encoder(s)`` through an MLP to a scalar.
+
+    Args:
+        hidden: hidden sizes (default: 64 for MiniGrid views, 100, 100 for flat Boxes).
+        activation: ``"tanh"``, ``"relu"`` or ``"elu"``.
+        use_next_obs: score the state reached, r(s'), instead of the state left, r(s).
+        **common: see :class:`LearnedReward`.
+    """
+
+    kind = "state"
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        *,
+        hidden: Sequence[int] | None = None,
+        activation: str = "tanh",
+        use_next_obs: bool = False,
+        **common: Any,
+    ):
+        super().__init__(observation_space, action_space, **common)
+        self._set_network_options(hidden, activation)
+        if not isinstance(use_next_obs, bool):
+            raise PagarBenchError(f"use_next_obs must be true or false, got {use_next_obs!r}")
+        self.use_next_obs = use_next_obs
+        self.net = MLP(self.feature_dim, self.hidden, 1, ACTIVATIONS[activation])
+
+    def architecture(self) -> dict[str, Any]:
+        return {"hidden": list(self.hidden), "activation": self.activation, "use_next_obs": self.use_next_obs}
+
+    def state_reward(self, obs: torch.Tensor) -> torch.Tensor:
+        """r(s) of a batch of states, unclamped, ``(batch,)``."""
+        return self.net(self.features(obs)).squeeze(-1)
+
+    def raw_reward(self, obs, actions, next_obs, terminated):
+        if self.use_next_obs:
+            if next_obs is None:
+                raise PagarBenchError("this state reward scores r(s'): pass next_obs")
+            return self.state_reward(next_obs)
+        return self.state_reward(obs)
+
+
+@register_kind
+class SoftQReward(LearnedReward):
+    """IQ-Learn's implicit reward r(s, a, s') = Q(s, a) - gamma (1 - terminated) V(s').
+
+    Discrete actions: V(s) = alpha logsumexp(Q(s, .) / alpha). For Box actions, V comes from
+    IQ-Learn's SAC actor: see :class:`ContinuousSoftQReward` (``"soft-q-continuous"``).
+    ``terminated`` is true termination only; time-limit truncation bootstraps V(s'). After a
+    termination r = Q(s, a): whatever value the learner gave the absorbing state (IQ-Learn
+    0, LS-IQ's treatment r_min / (1 - gamma)) is inside Q, so an agent that stops there
+    receives it at its last step.
+
+    Args:
+        hidden: hidden sizes of the Q network (default: 64 for MiniGrid views, 100, 100 otherwise).
+        activation: ``"tanh"``, ``"relu"`` or ``"elu"``.
+        alpha: entropy temperature of the soft value.
+        **common: see :class:`LearnedReward`; ``gamma`` is the soft-Bellman discount.
+    """
+
+    kind = "soft-q"
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        *,
+        hidden: Sequence[int] | None = None,
+        activation: str = "tanh",
+        alpha: float = 0.01,
+        **common: Any,
+    ):
+        if not isinstance(action_space, spaces.Discrete):
+            raise PagarBenchError(
+                f"the soft-q reward takes Discrete actions, got {action_space!r}; "
+                "for Box actions use the 'soft-q-continuous' kind"
+            )
+        super().__init__(observation_space, action_space, **common)
+        check_alpha(alpha)
+        self._set_network_options(hidden, activation)
+        self.alpha = float(alpha)
+        self.q_net = MLP(self.feature_dim, self.hidden, int(action_space.n), ACTIVATIONS[activation])
+
+    def architecture(self) -> dict[str, Any]:
+        return {"hidden": list(self.hidden), "activation": self.activation, "alpha": self.alpha}
+
+    def q_values(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q(s, .) for every action, ``(batch, n_actions)``."""
+        return self.q_net(self.features(obs))
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """Soft value V(s) = alpha logsumexp(Q(s, .) / alpha), ``(batch,)``."""
+        return self.alpha * torch.logsumexp(self.q_values(obs) / self.alpha, dim=-1)
+
+    def raw_reward(self, obs, actions, next_obs, terminated):
+        if next_obs is None:
+            raise PagarBenchError("the soft-q reward r(s, a, s') needs next_obs")
+        q = self.q_values(obs).gather(1, self._action_index(actions)[:, None]).squeeze(1)
+        done = torch.zeros_like(q) if terminated is None else terminated.to(q.dtype).reshape(q.shape)
+        # r = Q(s, a) - gamma (1 - d) V(s'): IQ-Learn's inverse soft-Bellman operator.
+        return q - self.gamma * (1.0 - done) * self.value(next_obs)
+
+
+#: log-std bounds of :class:`SquashedGaussianActor`: Stable-Baselines3's SAC, whose actor can share its weights.
+LOG_STD_BOUNDS = (-20.0, 2.0)
+
+
+class SquashedGaussianActor(nn.Module):
+    """SAC's tanh-Gaussian policy on features: a = tanh(u), u ~ N(mu(h), exp(log_std(h))), a in [-1, 1]^d.
+
+    Laid out like Stable-Baselines3's SAC ``Actor`` (``latent_pi``, ``mu``, ``log_std``, log-std
+    clamped to :data:`LOG_STD_BOUNDS`), so an SB3 ``SAC`` model can run these very modules.
+
+    Args:
+        in_dim: input features.
+        hidden: hidden sizes of the trunk ``latent_pi``.
+        action_dim: action dimensions.
+        activation: module class between layers.
+    """
+
+    def __init__(self, in_dim: int, hidden: Sequence[int], action_dim: int, activation: type[nn.Module]):
+        super().__init__()
+        self.latent_pi = MLP(in_dim, hidden, None, activation)
+        self.mu = nn.Linear(self.latent_pi.out_dim, action_dim)
+        self.log_std = nn.Linear(self.latent_pi.out_dim, action_dim)
+
+    def distribution(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and clamped log-std of the pre-squash Gaussian, each ``(batch, action_dim)``."""
+        h = self.latent_pi(features)
+        return self.mu(h), self.log_std(h).clamp(*LOG_STD_BOUNDS)
+
+    def sample(self, features: torch.Tensor, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reparameterised actions in [-1, 1] and their log-probabilities.
+
+        ``noise``: standard-normal draws broadcastable against ``(batch, action_dim)`` (e.g.
+        ``(k, 1, action_dim)`` for k actions per state); fresh ones when ``None``.
+        """
+        mu, log_std = self.distribution(features)
+        if noise is None:
+            noise = torch.randn_like(mu)
+        u = mu + log_std.exp() * noise
+        action = torch.tanh(u)
+        # log pi(a|s) = log N(u; mu, std) - sum_i log(1 - tanh(u_i)^2)  (change of variables)
+        log_prob = torch.distributions.Normal(mu, log_std.exp()).log_prob(u).sum(-1)
+        log_prob = log_prob - torch.log(1.0 - action.pow(2) + 1e-6).sum(-1)
+        return action, log_prob
+
+    def mode(self, features: torch.Tensor) -> torch.Tensor:
+        """The deterministic action tanh(mu), ``(batch, action_dim)``."""
+        return torch.tanh(self.distribution(features)[0])
+
+
+@register_kind
+class ContinuousSoftQReward(LearnedReward):
+    """IQ-Learn's implicit reward for Box actions: r(s, a, s') = Q(s, a) - gamma (1 - terminated) V(s').
+
+    Holds the critic Q(s, a) and the SAC actor pi that defines the soft value
+    V(s) = E_{a~pi}[Q(s, a) - alpha log pi(a|s)]. Q and pi work on actions rescaled to
+    [-1, 1] (:meth:`normalise_actions`); :meth:`reward` takes the env's own actions. To
+    make the reward a deterministic function of (s, a, s'), :meth:`value` averages
+    ``value_samples`` actions drawn with fixed standard-normal noise (the same for every
+    state, so a transition scores the same in any batch).
+
+    Args:
+        hidden: hidden sizes of Q and of the actor's trunk (default: 100, 100).
+        activation: ``"relu"`` (SAC's and IQ-Learn's), ``"tanh"`` or ``"elu"``.
+        alpha: entropy temperature of the soft value.
+        value_samples: actions per state in :meth:`value`.
+        **common: see :class:`LearnedReward`; ``gamma`` is the soft-Bellman discount.
+    """
+
+    kind = "soft-q-continuous"
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        *,
+        hidden: Sequence[int] | None = None,
+        activation: str = "relu",
+        alpha: float = 0.01,
+        value_samples: int = 16,
+        **common: Any,
+    ):
+        if not isinstance(action_space, spaces.Box) or not (
+            np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))
+        ):
+            raise PagarBenchError(
+                f"the soft-q-continuous reward takes bounded Box actions, got {action_space!r}; "
+                "for Discrete actions use the 'soft-q' reward"
+            )
+        super().__init__(observation_space, action_space, **common)
+        check_alpha(alpha)
+        if not is_positive_int(value_samples):
+            raise PagarBenchError(f"value_samples must be a positive integer, got {value_samples!r}")
+        self._set_network_options(hidden, activation)
+        self.alpha = float(alpha)
+        self.value_samples = value_samples
+        act_dim = self._action_dim()
+        self.q_net = MLP(self.feature_dim + act_dim, self.hidden, 1, ACTIVATIONS[activation])
+        self.actor = SquashedGaussianActor(self.feature_dim, self.hidden, act_dim, ACTIVATIONS[activation])
+        # derived from the space and a fixed seed, so not saved with the weights
+        low = torch.as_tensor(action_space.low, dtype=torch.float32).reshape(-1)
+        high = torch.as_tensor(action_space.high, dtype=torch.float32).reshape(-1)
+        self.register_buffer("action_low", low, persistent=False)
+        self.register_buffer("action_high", high, persistent=False)
+        noise = torch.randn(value_samples, 1, act_dim, generator=torch.Generator().manual_seed(0))
+        self.register_buffer("value_noise", noise, persistent=False)
+
+    def architecture(self) -> dict[str, Any]:
+        return {"hidden": list(self.hidden), "activation": self.activation, "alpha": self.alpha,
+                "value_samples": self.value_samples}
+
+    def normalise_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """Env actions mapped affinely from [low, high] to [-1, 1] (clipped), ``(batch, action_dim)``."""
+        a = actions.float().reshape(actions.shape[0], -1)
+        return (2.0 * (a - self.action_low) / (self.action_high - self.action_low) - 1.0).clamp(-1.0, 1.0)
+
+    def env_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """Actions in [-1, 1] mapped back to the env's [low, high] (SB3's ``unscale_action``)."""
+        a = self.action_low + 0.5 * (actions + 1.0) * (self.action_high - self.action_low)
+        return a.reshape(actions.shape[0], *self.action_space.shape)
+
+    def q_of_features(self, features: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Q on encoder features and [-1, 1] actions; leading dims broadcast, shape ``(..., )``."""
+        features = features.expand(*actions.shape[:-1], features.shape[-1])
+        return self.q_net(torch.cat([features, actions], -1)).squeeze(-1)
+
+    def q_value(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Q(s, a) for actions in [-1, 1], ``(batch,)``."""
+        return self.q_of_features(self.features(obs), actions)
+
+    def sample_actions(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fresh actions a ~ pi(.|s) in [-1, 1] and log pi(a|s)."""
+        return self.actor.sample(self.features(obs))
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """Soft value V(s) = mean_k [Q(s, a_k) - alpha log pi(a_k|s)], a_k from the fixed noise, ``(batch,)``."""
+        f = self.features(obs)
+        actions, log_prob = self.actor.sample(f, self.value_noise)
+        return (self.q_of_features(f, actions) - self.alpha * log_prob).mean(0)
+
+    def raw_reward(self, obs, actions, next_obs, terminated):
+        if next_obs is None:
+            raise PagarBenchError("the soft-q-continuous reward r(s, a, s') needs next_obs")
+        q = self.q_value(obs, self.normalise_actions(actions))
+        done = torch.zeros_like(q) if terminated is None else terminated.to(q.dtype).reshape(q.shape)
+        # r = Q(s, a) - gamma (1 - d) V(s'): IQ-Learn's inverse soft-Bellman operator.
+        return q - self.gamma * (1.0 - done) * self.value(next_obs)
+
+
