@@ -15,3 +15,11 @@ def pytest_configure(config):
 def _isolated_cache(tmp_path, monkeypatch):
     """Each test generates demonstrations into its own cache folder."""
     monkeypatch.setenv("PAGAR_BENCH_CACHE", str(tmp_path / "cache"))
+
+
+@pytest.fixture
+def tiny_config():
+    """``tiny_config(algo, **more)``: the algorithm's tiny settings (``tests/tiny.py``)."""
+    from tiny import tiny
+
+    return tiny

@@ -13,6 +13,7 @@ def _ablation(tmp_path, monkeypatch):
     return module
 
 
+@pytest.mark.slow
 def test_variants_run_with_their_overrides_are_reused_and_tabulated(tmp_path, monkeypatch, capsys):
     ablation = _ablation(tmp_path, monkeypatch)
     argv = ["--name", "tiny", "--algo", "pagar-gail", "--task", "PAGAR/DoorKey-5x5-v0", "--demos", "1",

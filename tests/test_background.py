@@ -47,6 +47,7 @@ def repo(tmp_path):
     return repo
 
 
+@pytest.mark.slow
 def test_one_background_sweep_at_a_time_and_stop_ends_its_process_group_only(repo, tmp_path):
     env = {**os.environ, "PAGAR_BENCH_WORKTREE": str(tmp_path / "tree")}
 

@@ -592,6 +592,7 @@ def test_ant_trains_with_sac_on_the_first_27_dims_and_exports_an_actor_of_the_wh
         train(dataclasses.replace(config, steps=120), out)
 
 
+@pytest.mark.slow
 def test_a_run_goes_on_from_its_carry_on_a_new_machine_refilling_its_replay_buffer_first(tmp_path, capsys):
     from stable_baselines3 import SAC
 

@@ -51,15 +51,10 @@ from pagar_bench.cli import main
 from pagar_bench.errors import DivergedError, PagarBenchError
 from pagar_bench.files import WriteError, clean_interrupted_writes, write_json_atomic
 from digests import learner_digest
+from tiny import PPO_TINY, TINY_BY_ALGO
 
 TASK = "PAGAR/DoorKey-5x5-v0"
-TINY = dict(n_envs=2, n_steps=32, minibatch_size=32, epochs=1, reward_steps=1)
-TINY_BY_ALGO = {
-    "gail": TINY, "vail": TINY, "pagar-gail": TINY, "pagar-vail": TINY,
-    "pagar-firl": TINY,
-    "f-irl": dict(n_envs=2, n_steps=32, minibatch_size=32, epochs=1, classifier_steps=2, classifier_batch=32),
-    "iq-learn": dict(n_envs=1, learning_starts=32, buffer_size=4096, iteration_frames=32),  # an iteration: 32 steps
-}
+TINY = PPO_TINY
 ALGOS = list(TINY_BY_ALGO)
 
 
@@ -169,6 +164,7 @@ def test_a_loaded_learner_counts_on_from_its_saved_frames(tmp_path):
     assert back.frames == 512 and back.protagonist_frames == 256 and back.iterations == 4
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["gail", "pagar-gail", "f-irl", "iq-learn"])
 def test_a_killed_run_resumes_to_the_frames_of_an_uninterrupted_one(algo, tmp_path, monkeypatch):
     frames, every = (384, 128) if algo != "iq-learn" else (256, 64)
@@ -264,6 +260,7 @@ def _checkpoint_frames(out: Path) -> int:
     return -1 if state is None else state["frames"]
 
 
+@pytest.mark.slow
 def test_kill_9_at_random_moments_then_resume_loses_and_double_counts_nothing(tmp_path):
     out, rng = tmp_path / "run", random.Random(6)
     seen_frames = []
@@ -569,6 +566,7 @@ def _sweep_workers(driver: int) -> list[int]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc to find the workers")
 def test_a_sweep_killed_at_random_moments_driver_and_workers_ends_with_one_valid_record_per_cell(tmp_path):
     """Several kill -9 at seeded random moments, of the driver (its workers die with it) or of

@@ -14,9 +14,10 @@ from pagar_bench.algorithms.rollout import Rollout
 from pagar_bench.algorithms.irl import VAILObjective
 from pagar_bench.algorithms.pagar import PAGAR, regret_estimate
 from pagar_bench.errors import PagarBenchError
+from tiny import PPO_TINY
 
 TASK = "PAGAR/DoorKey-5x5-v0"
-TINY = dict(n_envs=2, n_steps=32, minibatch_size=32, epochs=1, reward_steps=1)
+TINY = PPO_TINY
 
 
 def _rollout(rewards, values, next_values, terminated, truncated):

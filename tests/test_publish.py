@@ -37,6 +37,7 @@ def _digest(folder: Path) -> dict:
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+@pytest.mark.slow
 def test_publish_writes_tables_plots_page_and_changes_no_byte_the_second_time(tmp_path):
     results = _results(tmp_path / "sweep", _grid())
     out = tmp_path / "leaderboards"
@@ -78,6 +79,7 @@ def test_publish_refuses_to_replace_a_published_run_with_a_different_one(tmp_pat
         publish(_results(tmp_path / "b", other), out, reps=REPS)
 
 
+@pytest.mark.slow
 def test_one_cell_at_two_budgets_is_two_runs_of_two_suites(tmp_path):
     """DoorKey-6x6 GAIL seed 0 at 300k frames (minigrid-small) and at 600k (minigrid) share a
     cell name; the leaderboard files them by suite, so both are published on their boards."""
@@ -136,6 +138,7 @@ def test_one_cell_at_two_budgets_is_two_runs_of_two_suites(tmp_path):
     assert data["runs"] == 3 and any("a run of suite minigrid-small, filed under minigrid" in w for w in warnings)
 
 
+@pytest.mark.slow
 def test_a_leaderboard_of_the_flat_layout_is_filed_by_suite_and_counts_each_run_once(tmp_path):
     out = tmp_path / "leaderboards"
     old = _grid(seeds=[0])  # 4 records of minigrid-small, as published before the suite folders
@@ -329,6 +332,7 @@ def test_the_index_names_the_records_made_from_uncommitted_code():
 
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("writer", ["publish", "submit"])
 def test_a_writer_waits_for_another_publish_into_the_same_folder(tmp_path, writer):
     import threading

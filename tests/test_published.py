@@ -45,6 +45,7 @@ def _files(folder: Path) -> dict[str, Path]:
     return {p.relative_to(folder).as_posix(): p for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+@pytest.mark.slow
 def test_the_committed_leaderboards_are_what_publish_makes_of_their_runs(committed, tmp_path):
     from pagar_bench.publish import publish
 

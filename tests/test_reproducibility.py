@@ -67,6 +67,7 @@ def test_the_budgets_cover_every_registered_algorithm():
     assert sorted(BUDGETS) == sorted(ALGORITHMS)  # a new learner needs its tiny budget here
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", list(BUDGETS))
 def test_the_same_config_and_seed_give_the_same_record(algo):
     first = training.train(_run(algo), tensorboard=False)
@@ -83,6 +84,7 @@ def test_the_same_config_and_seed_give_the_same_record(algo):
     assert learner_digest(first["_learner"]) == learner_digest(again["_learner"])
 
 
+@pytest.mark.slow
 def test_another_seed_gives_another_record():
     run = _run("gail")
     first = training.train(run, tensorboard=False)
@@ -93,6 +95,7 @@ def test_another_seed_gives_another_record():
     assert learner_digest(first["_learner"]) != learner_digest(other["_learner"])
 
 
+@pytest.mark.slow
 def test_a_run_on_successful_demonstrations_records_the_seeds_they_passed_over():
     record = training.train(dataclasses.replace(_run("gail"), demo_quality="successful"), tensorboard=False)
     assert record["demos"]["quality"] == "successful" and record["demos"]["passed_over_seeds"] == []  # never fails
@@ -105,6 +108,7 @@ def test_a_run_on_successful_demonstrations_records_the_seeds_they_passed_over()
     assert "passed_over_seeds" not in training.train(_run("gail"), tensorboard=False)["demos"]
 
 
+@pytest.mark.slow
 def test_the_record_says_everything_needed_to_reproduce_it_and_its_command_does_in_a_fresh_process(tmp_path):
     record = training.train(_run("pagar-gail"), tensorboard=False)
     assert record["demos"]["fingerprint"].startswith("sha256:") and len(record["demos"]["fingerprint"]) == 71

@@ -159,6 +159,7 @@ def test_a_run_made_before_a_learner_default_changed_is_another_experiment(tmp_p
     assert _snapshot(runs) == before
 
 
+@pytest.mark.slow
 def test_a_checkpoint_made_before_a_learner_default_changed_is_discarded_not_resumed(tmp_path):
     """A killed run's checkpoint holds its learner config; if a default changed since, going
     on from it would land a record the next plan() refuses: the sweep starts that run over."""
@@ -261,6 +262,7 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc to find the workers")
 def test_cli_sweep_killed_with_sigkill_midway_resumes_to_exactly_one_record_per_cell(tmp_path):
     """The real thing: `pagar-bench sweep --suite smoke` (real training), kill -9 of the
@@ -311,6 +313,7 @@ def test_cli_sweep_killed_with_sigkill_midway_resumes_to_exactly_one_record_per_
     assert third.returncode == 0 and "nothing to do" in third.stdout and _snapshot(runs) == after
 
 
+@pytest.mark.slow
 def test_ray_backend_runs_the_same_job_on_a_local_ray(tmp_path):
     pytest.importorskip("ray", reason="Ray is not installed: pip install 'pagar-bench[ray]'")
     config = _config(tmp_path / "ray", seeds=[0], backend="ray")
@@ -412,6 +415,7 @@ def test_sanity_imports_a_presets_finished_runs_from_another_sweep_only_with_its
     assert f"not imported (damaged): {cells[0].name}" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_sweeps_publish_waits_for_a_publish_by_hand_and_says_so(tmp_path):
     import subprocess
     import sys
@@ -440,6 +444,7 @@ def test_a_sweeps_publish_waits_for_a_publish_by_hand_and_says_so(tmp_path):
     assert len(report.completed) == 4 and is_published(tmp_path / "results", out)
 
 
+@pytest.mark.slow
 def test_a_sweep_can_publish_each_run_as_it_lands(tmp_path):
     out = tmp_path / "leaderboards"
     messages = []

@@ -47,9 +47,10 @@ from pagar_bench.algorithms.learner import Learner
 from pagar_bench.demos import Demonstrations
 from pagar_bench.errors import CorruptFileError, PagarBenchError, UntrustedFileError
 from pagar_bench.reward import LearnedReward
+from tiny import PPO_TINY
 
 TASK = "PAGAR/DoorKey-5x5-v0"
-TINY = dict(n_envs=2, n_steps=32, minibatch_size=32, epochs=1, reward_steps=1)
+TINY = PPO_TINY
 # PAGAR_BENCH_FUZZ_EXAMPLES=2000 for a deeper hunt than the suite's default
 _EXAMPLES = int(os.environ.get("PAGAR_BENCH_FUZZ_EXAMPLES", "60"))
 FUZZ = settings(max_examples=_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None)
