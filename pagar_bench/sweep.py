@@ -18,40 +18,7 @@ results in a folder ``DIR``::
 ``DoorKey-6x6-v0__pagar-gail__10demos__seed3``: deterministic, so a restarted sweep knows
 what is done by looking.
 
-Decisions, and why:
-
-- **One writer.** Workers compute and *return* the record (and the artifact files as
-  bytes); only the driver writes into ``DIR``. A worker on another machine (Ray) needs no
-  shared file system, and a worker left running by a dead driver cannot write anything.
-- **The record is the commit point.** Artifacts are written first (:func:`atomic_dir`),
-  the record last (:func:`write_json_atomic`: temp file, fsync, rename). A ``kill -9`` at
-  any instant leaves a cell either with its whole record or with none; the leftovers
-  (hidden ``.*.tmp`` files and folders) are swept away at the next start.
-- **Finished means valid.** A cell is done when ``runs/<cell>.json`` is within the size
-  and depth limits, passes the published schema and checks (:mod:`pagar_bench.records`)
-  and its identity is the cell's. Anything else is moved to ``corrupt/`` and run again. A
-  *valid* record made with other settings (budget, evaluation, learner overrides) is never
-  overwritten: the sweep stops before running anything and says which setting differs.
-- **Killed runs resume.** A run trains in ``DIR/partial/<cell>/``, which
-  :func:`pagar_bench.training.train` checkpoints at every evaluation; the run a killed
-  sweep had in flight continues from its last checkpoint at the next start (its record
-  lists the resume; the frames after that checkpoint are redone and counted once). A
-  checkpoint that cannot be resumed (damaged, other settings) is discarded and the run
-  starts over. A Ray cluster's workers (``--ray-address``) share no disk with the driver,
-  so they train in a temporary folder and a killed run starts over.
-- **Local backend: a fresh process per run**, started with the ``spawn`` method, at most
-  ``--workers`` at a time. Not a ``ProcessPoolExecutor``: when one of its workers dies
-  (out of memory, ``kill -9``) the pool breaks and fails every run in flight, where here
-  the dead worker takes only its own run, which is retried (``retries`` times). A fresh
-  interpreter per run also means nothing leaks from one run into the next. Each worker
-  asks the kernel (``PR_SET_PDEATHSIG``) to be killed with the driver, so a killed sweep
-  leaves no orphans burning the cores its restart needs.
-- **Ray backend**: the same job as a Ray task (``num_cpus=1``) on ``ray.init(address)``
-  or a local Ray instance; Ray retries tasks whose worker died (``max_retries``).
-- **One sweep per folder**, enforced with ``flock`` on ``DIR/.sweep.lock`` (released by
-  the kernel however the holder dies): two sweeps would run the same cells twice.
-- **Order**: seeds outermost, so an interrupted sweep has whole seeds of every algorithm
-  rather than every seed of the first one.
+Why it works as it does (one writer, the record as commit point, resuming, backends): ``docs/sweeps.md``.
 """
 
 from __future__ import annotations

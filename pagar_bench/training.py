@@ -7,43 +7,7 @@ metrics, wall time, peak memory, what it takes to reproduce it), ``learner/`` (w
 pickle), ``reward/`` (loadable by :meth:`LearnedReward.load`) and TensorBoard logs under
 ``tb/``.
 
-Evaluation, by default (``eval_deterministic=None``, resolved per task when the run is
-made): MiniGrid (Discrete actions) samples actions from the policy: Definition 1 is about
-the policy itself, and a greedy MiniGrid policy can loop forever where the policy does not.
-Box actions take the Gaussian's mean, as the MuJoCo literature evaluates: the policy's
-standard deviation is exploration noise, and sampling it judges the noise (InvertedPendulum
-PAGAR-GAIL learners of the first quality-bar runs: 0.38 and 0.92 success sampled, 1.00 and
-1.00 on their means, 50 episodes each). The resolved choice is in the record.
-
-Checkpoints and resuming. With an output directory the run keeps ``checkpoint/`` there,
-written at frame 0 and then every ``checkpoint_every`` frames (default: at every
-evaluation), each time replaced as a whole (:func:`pagar_bench.files.atomic_dir`): the
-learner with its optimiser moments, multiplier and dual state, return scalers, RNG streams
-and replay (``Learner.save(training_state=True)``), and ``state.json`` (the run config, the
-curve so far, the warnings, the wall time spent, the demonstrations' fingerprint). It is
-removed once ``run.json`` is written. :func:`resume` (``pagar-bench train --resume DIR``)
-rebuilds the learner from it and trains on to the run's final frame count. Decisions:
-
-- frames: the record counts the frames of the checkpointed learner plus those trained after
-  the resume. What a killed run did after its last checkpoint is lost and redone, and not
-  counted: it shaped no weight of the final policy;
-- env episodes are not saved (a MiniGrid or MuJoCo env has no state that can be written
-  without pickle): after a resume every env starts a fresh episode of the learner's
-  episode-seed stream, as at frame 0. A resumed run is therefore a valid run of its config,
-  not a bit-identical copy of the uninterrupted one (it is bit-identical when resumed from
-  the frame-0 checkpoint, tests/test_faults.py). ``run.json`` lists each resume;
-- the checkpoint is only ever trusted for its own run: its config must equal the one
-  resumed (:func:`train` with ``resume=True``) and its demonstrations' fingerprint the
-  demonstrations loaded now;
-- TensorBoard: a resumed session appends to ``tb/``; steps the killed session logged after
-  its last checkpoint appear twice there (never in ``run.json``).
-
-Faults. A run that diverges despite the learners' clamps (NaN or inf in any weight) stops
-with :class:`DivergedError`; ``run.json`` is still written, with ``"status": "diverged"``,
-the message, the curve up to then and no final evaluation (so no leaderboard accepts it),
-and the last checkpoint (from before the divergence) is kept. The output directory is
-checked for writability before anything is trained; every file is written atomically, so a
-full disk raises :class:`WriteError` leaving nothing partial, the last checkpoint intact.
+How runs are evaluated, checkpointed, resumed and recorded when they fail, and why: ``docs/runs.md``.
 """
 
 from __future__ import annotations
