@@ -54,20 +54,12 @@ def _digest_files(folder: Path) -> dict[str, str]:
             for p in sorted(folder.rglob("*")) if p.is_file() and "tb" not in p.relative_to(folder).parts}
 
 
-def _weights_digest(learner) -> str:
-    digest = hashlib.sha256()
-    for prefix, module in sorted({**learner._modules(), "reward": learner.reward}.items()):
-        for name, tensor in sorted(module.state_dict().items()):
-            array = tensor.detach().cpu().numpy()
-            digest.update(f"{prefix}.{name}:{array.dtype}:{array.shape}".encode() + array.tobytes())
-    return digest.hexdigest()
-
-
 def one_run(algo: str, task: str, overrides: dict, queue) -> None:
     import torch
 
     torch.set_num_threads(1)
     from pagar_bench import training
+    from pagar_bench.algorithms.persistence import weights_digest
 
     frames = VARIANT_FRAMES if overrides else FRAMES
     run = training.RunConfig(algo=algo, task=task, demos=5, frames=frames, seed=3, eval_every=frames // 2,
@@ -80,7 +72,7 @@ def one_run(algo: str, task: str, overrides: dict, queue) -> None:
     comparable["curve"] = [{k: v for k, v in p.items() if k != "wall_time_s"} for p in record["curve"]]
     files.pop("run.json", None)  # holds the wall times; its content is compared above
     queue.put({"algo": algo, "task": task, "overrides": overrides, "record": json.loads(json.dumps(comparable)),
-               "weights": _weights_digest(learner), "files": files})
+               "weights": weights_digest(learner), "files": files})
 
 
 def _key(run: dict) -> tuple[str, str, str]:

@@ -13,6 +13,7 @@ format and its checks: ``docs/reliability.md``.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -321,3 +322,15 @@ def _read_weights(path: Path) -> dict[str, torch.Tensor]:
     if not path.is_file():
         raise CorruptFileError(f"{path} is missing; save the learner again")
     return read_safetensors(path, fix="save the learner again")
+
+
+def weights_digest(learner: Any) -> str:
+    """sha256 over every network the learner saves (its ``_modules()``) and its reward, each
+    tensor named, with shape and dtype: two learners that hold the same weights have the same
+    digest, one step apart and they differ."""
+    digest = hashlib.sha256()
+    for prefix, module in sorted({**learner._modules(), "reward": learner.reward}.items()):
+        for name, tensor in sorted(module.state_dict().items()):
+            array = tensor.detach().cpu().numpy()
+            digest.update(f"{prefix}.{name}:{array.dtype}:{array.shape}".encode() + array.tobytes())
+    return digest.hexdigest()

@@ -147,6 +147,13 @@ class StateReward(LearnedReward):
         return self.state_reward(obs)
 
 
+def inverse_soft_bellman(q: torch.Tensor, next_value: torch.Tensor, terminated: torch.Tensor | None,
+                         gamma: float) -> torch.Tensor:
+    """r = Q(s, a) - gamma (1 - d) V(s'): IQ-Learn's inverse soft-Bellman operator, ``(batch,)``."""
+    done = torch.zeros_like(q) if terminated is None else terminated.to(q.dtype).reshape(q.shape)
+    return q - gamma * (1.0 - done) * next_value
+
+
 @register_kind
 class SoftQReward(LearnedReward):
     """IQ-Learn's implicit reward r(s, a, s') = Q(s, a) - gamma (1 - terminated) V(s').
@@ -203,9 +210,7 @@ class SoftQReward(LearnedReward):
         if next_obs is None:
             raise PagarBenchError("the soft-q reward r(s, a, s') needs next_obs")
         q = self.q_values(obs).gather(1, self._action_index(actions)[:, None]).squeeze(1)
-        done = torch.zeros_like(q) if terminated is None else terminated.to(q.dtype).reshape(q.shape)
-        # r = Q(s, a) - gamma (1 - d) V(s'): IQ-Learn's inverse soft-Bellman operator.
-        return q - self.gamma * (1.0 - done) * self.value(next_obs)
+        return inverse_soft_bellman(q, self.value(next_obs), terminated, self.gamma)
 
 
 #: log-std bounds of :class:`SquashedGaussianActor`: Stable-Baselines3's SAC, whose actor can share its weights.
@@ -351,8 +356,6 @@ class ContinuousSoftQReward(LearnedReward):
         if next_obs is None:
             raise PagarBenchError("the soft-q-continuous reward r(s, a, s') needs next_obs")
         q = self.q_value(obs, self.normalise_actions(actions))
-        done = torch.zeros_like(q) if terminated is None else terminated.to(q.dtype).reshape(q.shape)
-        # r = Q(s, a) - gamma (1 - d) V(s'): IQ-Learn's inverse soft-Bellman operator.
-        return q - self.gamma * (1.0 - done) * self.value(next_obs)
+        return inverse_soft_bellman(q, self.value(next_obs), terminated, self.gamma)
 
 
