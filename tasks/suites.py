@@ -100,7 +100,7 @@ IQ_LEARN_CAVEAT = (
     "IQ-Learn's objective meant to raise the implicit reward of the expert's samples raises that of the policy's own; "
     "whether the paper's IQ-Learn curves came from that code we cannot tell. Ours implements the IQ-Learn authors' "
     "objective (github.com/Div99/IQ-Learn; where it departs from their code, why, and the variants tried are in "
-    "pagar_bench/algorithms/iq_learn.py) and learns DoorKey-5x5 (benchmarks/sanity.py), but it is weak on these "
+    "docs/algorithms/iq_learn.md) and learns DoorKey-5x5 (benchmarks/sanity.py), but it is weak on these "
     "tasks at these budgets too: a verdict here is about PAGAR against our IQ-Learn.")
 
 
