@@ -8,7 +8,7 @@ held-out success against frames per variant (mean over seeds) and writes the tab
 ``benchmarks/results/ablation/<name>.json``, atomically. Use seeds the leaderboard does not
 (it runs 0-9), so that no setting is chosen on the runs it reports.
 
-    # two of PAGAR-GAIL's known properties (pagar.py's docstring), with 1 demo:
+    # two of PAGAR-GAIL's known properties (docs/algorithms/pagar.md), with 1 demo:
     python benchmarks/ablation.py --name pagar-gail-doorkey6-1demo --algo pagar-gail \\
         --task PAGAR/DoorKey-6x6-v0 --demos 1 --frames 600000 --seeds 100-104 --variant default \\
         --variant single-entropy:off_policy_entropy=false --variant unclamped-regret:regret_clamp=false \\

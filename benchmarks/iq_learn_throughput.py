@@ -7,8 +7,7 @@ machine the wall rate says as much about the neighbours as about the code, the C
 (``time.process_time``) is what the run itself spent.
 
 - ``authors``: one env, one update of 32 + 32 (MiniGrid) or 256 + 256 (MuJoCo) per frame;
-- ``fast``: the default (``IQLearnConfig.for_task``; see the module docstring of
-  ``pagar_bench/algorithms/iq_learn.py``);
+- ``fast``: the default (``IQLearnConfig.for_task``; see ``docs/algorithms/iq_learn.md``);
 - ``--before REF``: the default IQ-Learn of git revision REF (e.g. the commit before the
   speed work), run from a temporary worktree of this repository.
 

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import importlib
 
-from pagar_bench.errors import PagarBenchError
-from pagar_bench import tasks  # noqa: F401  (registers the PAGAR/* ids)
-from pagar_bench.tasks import make_task, spec
+__version__ = "0.1.0"  # first: modules imported below read it
 
-__version__ = "0.1.0"
+from pagar_bench.errors import PagarBenchError  # noqa: E402
+from pagar_bench import tasks  # noqa: E402,F401  (registers the PAGAR/* ids)
+from pagar_bench.tasks import make_task, spec  # noqa: E402
 
 _LAZY = {
     "LearnedReward": "pagar_bench.reward",

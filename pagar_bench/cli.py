@@ -7,15 +7,33 @@ Errors from bad input print one line (``pagar-bench: error: ...``) and exit 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
+from pathlib import Path
 from typing import Sequence
 
+from pagar_bench import __version__, demos
+from pagar_bench.acceptance import evaluate
+from pagar_bench.algorithms import ALGORITHMS, learner_class
+from pagar_bench.demos import QUALITIES
 from pagar_bench.errors import PagarBenchError
+from pagar_bench.files import parse_json_limited
+from pagar_bench.leaderboard import analyse
+from pagar_bench.protocol import BACKENDS, SweepConfig, grid, parse_int_list
+from pagar_bench.publish import publish
+from pagar_bench.report import format_report
+from pagar_bench.sb3_algos import SB3_ALGOS
+from pagar_bench.stats import DEFAULT_REPS, IMPROVEMENT_REPS
+from pagar_bench.store import PUBLISH_COMMAND, load_records, runs_folder, submit
+from pagar_bench.sweep import plan, sweep
+from pagar_bench.tasks import all_specs
+from pagar_bench.tasks.suites import SUITES, suite
+
+# training and retraining import torch and Stable-Baselines3: only the commands that train load them
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
-    from pagar_bench.tasks import all_specs
 
     rows = [t.summary() for t in all_specs()]
     if args.json:
@@ -33,7 +51,6 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def _cmd_demos(args: argparse.Namespace) -> int:
-    from pagar_bench import demos
 
     if args.out:
         d = demos.generate(args.task, episodes=args.episodes, quality=args.quality, seed=args.seed, progress=True)
@@ -48,7 +65,6 @@ def _cmd_demos(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from pagar_bench.acceptance import evaluate
 
     result = evaluate(args.policy, args.task, episodes=args.episodes)
     print(json.dumps(result.to_dict() | {"seeds": f"{len(result.seeds)} held-out"}, indent=2)
@@ -57,10 +73,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
-    from pagar_bench import demos
-    from pagar_bench.acceptance import evaluate
     from pagar_bench.retrain import retrain
     from pagar_bench.training import RunConfig, train
 
@@ -94,9 +107,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _parse_overrides(pairs: Sequence[str], algo: str) -> dict:
     """``--set field=value`` pairs, typed by the learner's config dataclass."""
-    import dataclasses
 
-    from pagar_bench.algorithms import learner_class
 
     fields = {f.name: f for f in dataclasses.fields(learner_class(algo).Config)}
     out = {}
@@ -117,7 +128,6 @@ def _parse_overrides(pairs: Sequence[str], algo: str) -> dict:
             elif isinstance(default, float):
                 value = float(raw)
             elif default is None or isinstance(default, (list, tuple)):  # e.g. hidden=[64,64] or null
-                from pagar_bench.files import parse_json_limited
 
                 value = parse_json_limited(raw, 4096, 4, what=f"--set {key}")
             else:
@@ -176,9 +186,7 @@ def _cmd_retrain(args: argparse.Namespace) -> int:
 
 def _typed_overrides(pairs: Sequence[str], algos: Sequence[str]) -> dict:
     """``--set`` pairs for a sweep: each typed by the first algorithm that has the field."""
-    import dataclasses
 
-    from pagar_bench.algorithms import learner_class
 
     out: dict = {}
     for pair in pairs:
@@ -191,9 +199,6 @@ def _typed_overrides(pairs: Sequence[str], algos: Sequence[str]) -> dict:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from pagar_bench.protocol import SweepConfig, grid, parse_int_list
-    from pagar_bench.sweep import sweep
-    from pagar_bench.tasks.suites import suite
 
     algos = args.algos.split(",") if args.algos else None
     config = SweepConfig(
@@ -206,7 +211,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         backend=args.backend, workers=args.workers, ray_address=args.ray_address, artifacts=not args.no_artifacts,
         publish_to=args.publish_to)
     if args.dry_run:
-        from pagar_bench.sweep import plan
 
         todo, done, damaged = plan(args.results, grid(config), move=False)
         for cell in todo:
@@ -229,9 +233,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_stats(args: argparse.Namespace) -> int:
-    from pagar_bench.leaderboard import analyse
-    from pagar_bench.report import format_report
-    from pagar_bench.store import load_records, runs_folder
 
     records, problems = load_records(runs_folder(args.results))
     for problem in problems:
@@ -242,7 +243,6 @@ def _cmd_stats(args: argparse.Namespace) -> int:
 
 
 def _cmd_publish(args: argparse.Namespace) -> int:
-    from pagar_bench.publish import publish
 
     data = publish(args.results, args.out, reps=args.reps, seed=args.seed,
                    warn=lambda message: print(message, file=sys.stderr))
@@ -252,8 +252,6 @@ def _cmd_publish(args: argparse.Namespace) -> int:
 
 
 def _cmd_submit(args: argparse.Namespace) -> int:
-    from pagar_bench.publish import publish
-    from pagar_bench.store import PUBLISH_COMMAND, submit
 
     added, present, boards = submit(args.results, args.into)
     print(f"{len(added)} run(s) added to {args.into}/runs" + (f", {len(present)} already there" if present else ""))
@@ -273,8 +271,6 @@ def build_parser() -> argparse.ArgumentParser:
         prog="pagar-bench",
         description="Task suite, learned-reward wrappers and benchmark for PAGAR and its baselines.",
     )
-    from pagar_bench import __version__
-    from pagar_bench.demos import QUALITIES
 
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -302,8 +298,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_evaluate)
 
-    from pagar_bench.algorithms import ALGORITHMS
-    from pagar_bench.retrain import SB3_ALGOS
 
     p = sub.add_parser("train", help="learn a reward and a policy from demonstrations",
                        description="Train one algorithm on one task; writes run.json, learner/ and reward/ to --out.")
@@ -361,9 +355,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/demo", help="where the run goes (default runs/demo)")
     p.set_defaults(func=_cmd_demo)
 
-    from pagar_bench.stats import DEFAULT_REPS, IMPROVEMENT_REPS
-    from pagar_bench.protocol import BACKENDS
-    from pagar_bench.tasks.suites import SUITES
 
     p = sub.add_parser("sweep", help="run a grid of (task, algorithm, demos, seed), resumably",
                        description="Run every missing cell of a grid of runs into RESULTS/runs/<cell>.json; "

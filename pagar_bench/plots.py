@@ -13,7 +13,7 @@ from typing import Any
 
 from pagar_bench.files import atomic_file
 from pagar_bench.leaderboard import short_task
-from pagar_bench.records import _slug
+from pagar_bench.records import slug
 
 
 def _label(text: str, limit: int = 40) -> str:
@@ -199,7 +199,7 @@ PLOTS = (("intervals", "Interval estimates", plot_intervals),
 
 def board_slug(board: dict[str, Any]) -> str:
     """A board's name in file names and page anchors: ``minigrid-10demos``."""
-    return _slug(f"{board['suite']}-{board['demos']}demos" + ("" if board["quality"] == "optimal"
+    return slug(f"{board['suite']}-{board['demos']}demos" + ("" if board["quality"] == "optimal"
                                                                else f"-{board['quality']}"))
 
 

@@ -90,7 +90,6 @@ def parse_int_list(text: str, what: str = "value") -> list[int]:
 
 
 def _learner_fields(algo: str) -> set[str]:
-
     return {f.name for f in dataclasses.fields(learner_class(algo).Config)}
 
 
@@ -156,7 +155,6 @@ def settings_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any,
 
     A field missing from an older record counts as its default (RunConfig grew since).
     """
-
     defaults = dataclasses.asdict(type(wanted)(algo=wanted.algo, task=wanted.task))
     want = json.loads(json.dumps(dataclasses.asdict(wanted)))
     diff = {}
@@ -181,7 +179,6 @@ def learner_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any, 
     (the config grew since) is compared with the value the config class says runs had
     before it existed (its ``ADDED_FIELDS``), and not compared when it does not say (nor
     when the record has no learner config at all)."""
-
     config = learner_class(wanted.algo).default_config(spec(wanted.task))
     if wanted.overrides:
         config = dataclasses.replace(config, **wanted.overrides)
@@ -237,7 +234,6 @@ def record_placement(record: dict[str, Any]) -> tuple[str, str]:
 
 @functools.lru_cache(maxsize=4096)
 def _record_placement(key: str, task: str, demo_task: str | None) -> tuple[str, str]:
-
     run, learner_config = json.loads(key)
     ours = run["algo"] in ALGORITHMS
     task_id, source = spec(task).id, spec(demo_task).id if demo_task else None

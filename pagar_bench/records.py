@@ -203,7 +203,7 @@ def load_run(path: str | os.PathLike) -> dict[str, Any]:
 _SAFE = re.compile(r"[^A-Za-z0-9._-]+")
 
 
-def _slug(text: str) -> str:
+def slug(text: str) -> str:
     """``text`` as a file-name part: itself when already safe, else a sanitised form plus a
     short hash of the original (two names never share a slug)."""
     safe = _SAFE.sub("-", text).strip("-.")[:48]
@@ -221,8 +221,8 @@ def cell_name(task: str, algo: str, demos: int, seed: int, *, quality: str = "op
     """
     demo_part = f"{demos}demos" + ("" if quality == "optimal" else f"-{quality}")
     if demo_task and demo_task != task:
-        demo_part += f"-of-{_slug(demo_task.removeprefix('PAGAR/'))}"
-    return f"{_slug(task.removeprefix('PAGAR/'))}__{_slug(algo)}__{demo_part}__seed{seed}"
+        demo_part += f"-of-{slug(demo_task.removeprefix('PAGAR/'))}"
+    return f"{slug(task.removeprefix('PAGAR/'))}__{slug(algo)}__{demo_part}__seed{seed}"
 
 
 def record_cell_name(record: dict[str, Any]) -> str:

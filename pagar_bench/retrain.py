@@ -7,6 +7,7 @@ agent is then judged by the task's own success predicate on held-out seeds.
 
 from __future__ import annotations
 
+import importlib
 import os
 import time
 from pathlib import Path
@@ -19,24 +20,11 @@ from pagar_bench.errors import PagarBenchError
 from pagar_bench.files import check_writable, write_json_atomic
 from pagar_bench.networks import policy_kwargs_for
 from pagar_bench.reward import TRANSFORMS, LearnedReward
+from pagar_bench.sb3_algos import SB3_ALGOS
 from pagar_bench.tasks import spec, train_seed
 from pagar_bench.tasks.spec import TaskSpec
 from pagar_bench.vec_env import make_task_vec_env
 from pagar_bench.wrappers.learned_reward import VecLearnedReward
-
-# name -> (module, class, policy, on-policy)
-SB3_ALGOS: dict[str, tuple[str, str, str, bool]] = {
-    "ppo": ("stable_baselines3", "PPO", "MlpPolicy", True),
-    "a2c": ("stable_baselines3", "A2C", "MlpPolicy", True),
-    "dqn": ("stable_baselines3", "DQN", "MlpPolicy", False),
-    "sac": ("stable_baselines3", "SAC", "MlpPolicy", False),
-    "td3": ("stable_baselines3", "TD3", "MlpPolicy", False),
-    "ddpg": ("stable_baselines3", "DDPG", "MlpPolicy", False),
-    "qrdqn": ("sb3_contrib", "QRDQN", "MlpPolicy", False),
-    "trpo": ("sb3_contrib", "TRPO", "MlpPolicy", True),
-    "tqc": ("sb3_contrib", "TQC", "MlpPolicy", False),
-    "recurrentppo": ("sb3_contrib", "RecurrentPPO", "MlpLstmPolicy", True),
-}
 
 # The paper's PPO settings on MiniGrid (docs/algorithms/ppo.md); other algorithms keep SB3's defaults.
 _MINIGRID_PPO = dict(n_steps=128, batch_size=256, n_epochs=4, learning_rate=1e-3, gamma=0.99, gae_lambda=0.95,
@@ -45,8 +33,6 @@ _MINIGRID_PPO = dict(n_steps=128, batch_size=256, n_epochs=4, learning_rate=1e-3
 
 def make_sb3_model(algo: str, venv, task: TaskSpec, seed: int, **kwargs: Any):
     """An SB3 / sb3-contrib model ``algo`` on ``venv`` with the suite's networks."""
-    import importlib
-
     if algo not in SB3_ALGOS:
         raise PagarBenchError(f"unknown SB3 algorithm {algo!r}; choose one of {', '.join(SB3_ALGOS)}")
     module, cls_name, policy, _ = SB3_ALGOS[algo]

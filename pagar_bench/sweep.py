@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
-from pagar_bench.errors import CorruptFileError, PagarBenchError
+from pagar_bench.errors import CorruptFileError, DivergedError, PagarBenchError
 from pagar_bench.files import atomic_dir, exclusive_lock, load_json_limited, write_json_atomic
 from pagar_bench.protocol import Cell, SweepConfig, describe_diff, grid, learner_diff, record_diff
 from pagar_bench.publish import publish
@@ -183,7 +183,6 @@ def run_cell(run: dict[str, Any], artifacts: bool = True, workdir: str | None = 
     left (a checkpoint that cannot be resumed is discarded); without, in a temporary
     folder. The record and artifacts are returned, not kept: they are the caller's to write.
     """
-    from pagar_bench.errors import DivergedError
     from pagar_bench.training import RunConfig
 
     config = RunConfig(**run)

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Start (or resume) the issue-8 leaderboard sweeps in the background from a clean checkout of
+# Start (or resume) the MiniGrid leaderboard sweeps in the background from a clean checkout of
 # the current commit, so every record names a commit that holds exactly the code that ran.
 #
 #   bash scripts/leaderboard_background.sh [--workers N]     # default: the core count

@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
-# Start again, on this machine (a new one included), the long jobs that go on across sessions:
+# Start again, on this machine (a new one included), the long jobs that outlive a machine:
 # every expert-training run carried in carry/ (one core each, `scripts/train_locomotion.py resume`) and the
-# issue-8 leaderboard sweep on the cores left (scripts/leaderboard_background.sh, at least one
+# MiniGrid leaderboard sweep on the cores left (scripts/leaderboard_background.sh, at least one
 # worker). Both pick up from what is committed: the carries, and the published records.
 #
 #   bash scripts/resume_background.sh                 # then: tail -f runs/experts/*.log runs/leaderboard_minigrid.log
 #
 # A job already running is left alone. Stop them with
 #   pkill -f "train_locomotion(\.py)? (train|resume)"; bash scripts/leaderboard_background.sh --stop
-# and commit carry/ (its checkpoints) and leaderboards/ (the records that landed) before a session ends.
+# and commit carry/ (its checkpoints) and leaderboards/ (the records that landed) before the machine goes.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
 mkdir -p runs/experts

@@ -50,9 +50,9 @@ class ReturnAtLeast:
 # trained expert after 1M steps. ``random``: mean return of the uniformly random policy on
 # the first 100 held-out evaluation seeds (gymnasium v5 envs), the figure
 # benchmarks/reference_returns.py wrote into reference_returns.json, rounded to 0.01 (a
-# test checks the two agree). ``reference``: the expert returns issue 7 sets as the field's expectation
+# test checks the two agree). ``reference``: the expert returns taken as the field's expectation
 # (Hopper 3000, Walker2d 4000, HalfCheetah 5000, Ant 3500) and, for Swimmer, which it does
-# not name, rl-baselines3-zoo's benchmark.md TQC Swimmer-v3 return after 1M steps (339.4,
+# not fix, rl-baselines3-zoo's benchmark.md TQC Swimmer-v3 return after 1M steps (339.4,
 # rounded to 340). 80% leaves room for an expert's spread (a Hopper that falls once in a
 # while) while a policy that only stands still or crawls stays far below; the thresholds
 # are fixed here, not recomputed from whatever expert is shipped, so a task never changes

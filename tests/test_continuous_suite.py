@@ -1,4 +1,4 @@
-"""Issue 7's continuous-control suite: locomotion tasks, PointMaze-Medium, AntMaze, FetchPush,
+"""The continuous-control suite: locomotion tasks, PointMaze-Medium, AntMaze, FetchPush,
 their predicates, scripted experts, and the trained-expert pipeline (train, resume, export, load)."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Faults: killed runs resume, numerical faults are clamped and counted, divergence and full or
 read-only disks fail clearly and leave nothing partial.
 
-Issue 6, "Faults". tests/test_sweep.py kills a real training sweep's driver once; the last test
+tests/test_sweep.py kills a real training sweep's driver once; the last test
 here kills a sweep's driver and workers at random moments, several times.
 
 - Checkpoints: a checkpoint holds everything training state is made of (weights, optimiser
@@ -308,15 +308,14 @@ def test_a_saturated_reward_network_never_puts_nan_into_rewards_advantages_or_po
 
         monkeypatch.setattr(learner.collector, "act", watch_actions)
     else:
-        original = PPOAgent.advantages
+        original = PPOAgent.compute_advantages
 
         def watch(self, rollout, rewards, normalize):
-            out = original(self, rollout, rewards, normalize)
+            original(self, rollout, rewards, normalize)
             seen["rewards"].append(rollout.rewards.clone())
             seen["advantages"].append(rollout.advantages.clone())
-            return out
 
-        monkeypatch.setattr(PPOAgent, "advantages", watch)
+        monkeypatch.setattr(PPOAgent, "compute_advantages", watch)
     learner.learn(192 if algo != "iq-learn" else 48)
     for kind in ("rewards", "advantages"):
         assert all(bool(torch.isfinite(t).all()) for t in seen[kind]), kind

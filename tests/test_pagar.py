@@ -13,9 +13,10 @@ from pagar_bench.algorithms.ppo import ppo_update
 from pagar_bench.algorithms.rollout import evaluate_policy, score
 from pagar_bench.algorithms.pagar import PAGAR, PAGARConfig, regret_estimate
 from pagar_bench.tasks import spec
+from tiny import tiny
 
 TASK = "PAGAR/DoorKey-5x5-v0"
-TINY = dict(n_envs=2, n_steps=32, minibatch_size=64, epochs=1, reward_steps=1)
+TINY = tiny("pagar-gail", minibatch_size=64)
 
 
 def test_regret_gradient_is_the_importance_weight_minus_one_on_each_batch():

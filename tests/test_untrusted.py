@@ -1,6 +1,6 @@
 """Untrusted files: nothing a user receives is unpickled; bad input is one PagarBenchError.
 
-Issue 6, "Untrusted files". Three kinds of test, each over every loader a stranger's file
+Three kinds of test, each over every loader a stranger's file
 can reach: demonstrations (``Demonstrations.load``), learned rewards (``LearnedReward.load``),
 learners (``Learner.load``: ``learner.json``, weights, optimiser and RNG state), run records
 (``records.load_run``, ``store.submit``) and checkpoints (``training.read_checkpoint``,

@@ -2,7 +2,7 @@
 
 GAIL, VAIL and f-IRL each hold one; PAGAR holds two, the protagonist and the antagonist.
 A learner scores the agent's rollouts with its learned reward, then the agent turns the
-rewards into advantages (:meth:`PPOAgent.advantages`) and updates its policy
+rewards into advantages (:meth:`PPOAgent.compute_advantages`) and updates its policy
 (:meth:`PPOAgent.update`).
 """
 
@@ -63,15 +63,14 @@ class PPOAgent:
         """``n_steps`` steps of every env under the current policy."""
         return self.collector.collect(self.config.n_steps)
 
-    def advantages(self, rollout: Rollout, rewards: torch.Tensor, normalize: bool) -> torch.Tensor:
-        """GAE on ``rollout`` from the learned ``rewards`` (divided by the running std of the
-        discounted return where ``normalize``); NaN/inf advantages become 0, counted. Returns
-        the rewards PPO sees."""
+    def compute_advantages(self, rollout: Rollout, rewards: torch.Tensor, normalize: bool) -> None:
+        """Fill ``rollout``'s rewards, advantages and returns by GAE from the learned ``rewards``
+        (divided by the running std of the discounted return where ``normalize``: what PPO sees,
+        ``rollout.rewards``); NaN/inf advantages and returns become 0, counted."""
         if normalize:
             rewards = self.scaler(rewards.reshape(rollout.n_steps, -1), rollout.done())
         compute_gae(rollout, rewards, self.config.gamma, self.config.gae_lambda)
         self.finite_advantages(rollout)
-        return rewards
 
     def finite_advantages(self, rollout: Rollout) -> None:
         """Replace NaN/inf advantages and returns of ``rollout`` by 0 before a PPO update, counting them."""

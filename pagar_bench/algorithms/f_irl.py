@@ -353,7 +353,7 @@ class FIRL(Learner):
         for _ in range(c.policy_updates):
             rollout = self.agent.collect()
             rewards = score(self.irl.reward, rollout)
-            self.agent.advantages(rollout, rewards, c.normalize_reward)
+            self.agent.compute_advantages(rollout, rewards, c.normalize_reward)
             ppo = self.agent.update([(rollout, True)], self.generator)
         agent = rollout.transitions()
         agent["segment"] = segment_ids(rollout)

@@ -50,7 +50,7 @@ class GAIL(Learner):
         disc = reward_steps(self.irl, self.reward_optimizer, self.expert, rollout.transitions(), c, self.generator,
                             self.finite_step)
         rewards = score(self.irl.reward, rollout)
-        self.agent.advantages(rollout, rewards, c.normalize_reward)
+        self.agent.compute_advantages(rollout, rewards, c.normalize_reward)
         ppo = self.agent.update([(rollout, True)], self.generator)
         return iteration_metrics(disc, ppo, rewards, self.agent)
 

@@ -110,13 +110,13 @@ class IQLearnConfig:
     batch_size: int = setting(32, low=1, high=1 << 16)
     train_freq: int = setting(1, low=1, high=10_000)
     gradient_steps: int = setting(1, low=1, high=10_000)
-    lr: float = setting(1e-4, low=0.0, high=10.0)
-    actor_lr: float = setting(3e-5, low=0.0, high=10.0)
+    lr: float = setting(1e-4, positive=True, high=10.0)
+    actor_lr: float = setting(3e-5, positive=True, high=10.0)
     gamma: float = setting(0.99, low=0.0, high=1.0)
     alpha: float = setting(0.01, positive=True)
     alpha_chi: float = setting(0.5, positive=True)
     use_target: bool = True  # the authors' discrete runs: False (docs/algorithms/iq_learn.md)
-    tau: float = setting(0.005, low=0.0, high=1.0)
+    tau: float = setting(0.005, positive=True, high=1.0)  # 1.0: a hard copy
     target_update_interval: int = setting(1, low=1)
     hidden: Sequence[int] | None = setting(None, layers=True)
     activation: str = setting("tanh", choices=tuple(ACTIVATIONS))
@@ -161,22 +161,19 @@ class IQLearnConfig:
         return 1.0 - self.gamma if self.absorbing == "repeat" else 1.0
 
     def __post_init__(self) -> None:
-        # ranges and choices are declared on the fields (checked when a learner is built);
-        # here what a field alone cannot say
-        if not self.tau > 0:
-            raise PagarBenchError(f"IQLearnConfig.tau must be in (0, 1], got {self.tau!r}")
+        if isinstance(self.hidden, str):  # IQLearnConfig(hidden="256,256") from Python
+            try:
+                self.hidden = tuple(int(h) for h in self.hidden.split(","))
+            except ValueError:
+                raise PagarBenchError(
+                    f"IQLearnConfig.hidden must be layer sizes like 256,256, got {self.hidden!r}") from None
+        check_config(self, "IQLearnConfig")  # every field against its declaration
+        if self.hidden is not None:
+            self.hidden = tuple(self.hidden)
+        # what a field alone cannot say
         if self.absorbing != "zero" and not self.gamma < 1.0:
             raise PagarBenchError(f"IQLearnConfig: absorbing={self.absorbing!r} needs gamma < 1 (an absorbing state "
                                   "earns its reward forever)")
-        if self.hidden is not None:
-            # the CLI's --set hidden=256,256 arrives as a string
-            sizes = self.hidden.split(",") if isinstance(self.hidden, str) else self.hidden
-            try:
-                self.hidden = tuple(int(h) for h in sizes)
-            except (TypeError, ValueError):
-                raise PagarBenchError(
-                    f"IQLearnConfig.hidden must be layer sizes like 256,256, got {self.hidden!r}") from None
-        check_config(self, "IQLearnConfig")
 
 
 # ---------------------------------------------------------------------------------------

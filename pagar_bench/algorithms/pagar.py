@@ -168,8 +168,8 @@ class PAGAR(Learner):
             else:  # "log-pi-A": r + log pi_A for both
                 rewards_p = bound(rewards_p + logp_a_on_p)
                 rewards_a = bound(rewards_a + roll_a.flat("log_probs"))
-        rewards_p = self.protagonist.advantages(roll_p, rewards_p, c.normalize_reward)
-        self.antagonist.advantages(roll_a, rewards_a, c.normalize_reward)
+        self.protagonist.compute_advantages(roll_p, rewards_p, c.normalize_reward)
+        self.antagonist.compute_advantages(roll_a, rewards_a, c.normalize_reward)
         # 2. protagonist: PPO on B_P + off-policy clipped term on B_A (ratio pi_P / pi_A)
         batches = [(roll_p, True)] + ([(roll_a, False)] if c.off_policy_term else [])
         ppo_p = self.protagonist.update(batches, self.generator, dual_clip=c.off_policy_dual_clip or None,
@@ -183,7 +183,7 @@ class PAGAR(Learner):
         metrics.update({f"protagonist/{k}": v for k, v in ppo_p.items()})
         metrics.update({f"antagonist/{k}": v for k, v in ppo_a.items()})
         metrics["reward/mean_learned_reward"] = float(raw_p.mean())
-        metrics["reward/mean_policy_reward"] = float(rewards_p.mean())
+        metrics["reward/mean_policy_reward"] = float(roll_p.rewards.mean())  # as PPO saw it (scaled)
         metrics.update(self.protagonist.stats.drain())
         metrics.update({k.replace("train/", "train_antagonist/"): v for k, v in self.antagonist.stats.drain().items()})
         return metrics

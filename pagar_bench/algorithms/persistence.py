@@ -310,6 +310,9 @@ def load_learner(directory: str | os.PathLike, demos: Demonstrations | int | Non
             learner._load_extra_tensors({k[len("extra/"):]: v for k, v in extra.items() if k.startswith("extra/")})
         except (TypeError, ValueError, KeyError, IndexError, RuntimeError) as e:
             raise CorruptFileError(f"{d / 'training_state.safetensors'}: malformed ({str(e)[:200]})") from None
+    if len(learner.agents) == 1 and meta["protagonist_frames"] != meta["frames"]:
+        raise CorruptFileError(f"{meta_path}: a {meta['algo']} learner's protagonist frames are all its frames, "
+                               f"not {meta['protagonist_frames']} of {meta['frames']}")
     learner.iterations = meta["iterations"]
     # the agents count on from here: training after load neither loses nor recounts frames
     learner._restore_frame_counts(meta["frames"], meta["protagonist_frames"])

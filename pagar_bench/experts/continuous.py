@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from pagar_bench.errors import PagarBenchError
+from pagar_bench.experts.locomotion import AntExpert, ExpertNotTrainedError, SteeredAnt
 
 
 def _unwrapped_with(env: gym.Env, attribute: str, expert: str) -> Any:
@@ -345,7 +346,6 @@ class AntMazeWaypoints(MazeWaypoints):
     def __init__(self, env: gym.Env, clearance: float = 1.0, weights_dir: Any = None,
                  turn_rate: float | None = None, still_speed: float = 0.2, still_steps: int = 10,
                  unstick_noise: float = 0.5):
-        from pagar_bench.experts.locomotion import ExpertNotTrainedError
 
         super().__init__(env, clearance)
         if turn_rate is not None and not turn_rate > 0:
@@ -371,7 +371,6 @@ class AntMazeWaypoints(MazeWaypoints):
     @staticmethod
     def _steered(weights_dir: Any = None) -> type:
         """The actor class read: AntMaze's own steered ant where shipped, else the Ant expert."""
-        from pagar_bench.experts.locomotion import AntExpert, SteeredAnt
 
         return SteeredAnt if SteeredAnt.weights_path(weights_dir).is_file() else AntExpert
 

@@ -25,9 +25,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from safetensors.numpy import save_file
 
 from pagar_bench.errors import PagarBenchError
-from pagar_bench.files import load_json_limited
+from pagar_bench.files import atomic_file, load_json_limited, parse_safetensors, read_safetensors_bytes, write_json_atomic
+from pagar_bench.tasks.continuous import LOCOMOTION_EXPERT_ALGOS
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 CARD_FORMAT = "pagar-bench-actor/1"
@@ -50,7 +52,6 @@ EXPORT_FIX = f"export a trained model with `{TRAINER} export`"
 def _read_safetensors_file(path: Path) -> bytes:
     """The bytes of an actor's safetensors file, read once (size capped, pickles and zips
     refused before any parser sees them: :func:`pagar_bench.files.read_safetensors_bytes`)."""
-    from pagar_bench.files import read_safetensors_bytes
 
     if path.suffix != ".safetensors":
         raise PagarBenchError(
@@ -118,7 +119,6 @@ class MLPActor:
         (``obs_dim`` -> hidden -> action) and the action box must have one bound per action.
         Anything else raises :class:`PagarBenchError` with the reason.
         """
-        from pagar_bench.files import parse_safetensors
 
         path = Path(path)
         data = _read_safetensors_file(path)
@@ -206,9 +206,7 @@ def export_actor(model: Any, path: str | Path, card: dict, obs_dim: int | None =
     ``obs_dim``: the observation size the exported actor takes, when the model read only its
     first dimensions: the first layer gets zero weights on the rest, so it acts the same.
     """
-    from safetensors.numpy import save_file
 
-    from pagar_bench.files import atomic_file, write_json_atomic
 
     path = Path(path)
     if path.suffix != ".safetensors":
@@ -270,7 +268,6 @@ class LocomotionExpert:
         """The shipped actor and its card; :class:`ExpertNotTrainedError` naming the training
         command where it is not shipped, :class:`PagarBenchError` where its card names
         another algorithm than the task's."""
-        from pagar_bench.tasks.continuous import LOCOMOTION_EXPERT_ALGOS
 
         path = cls.weights_path(weights_dir)
         if not path.is_file():

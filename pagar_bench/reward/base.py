@@ -28,8 +28,9 @@ from pagar_bench.errors import CorruptFileError, PagarBenchError, SpaceMismatchE
 from pagar_bench.files import atomic_dir
 from pagar_bench.networks import MINIGRID_HIDDEN, MUJOCO_HIDDEN, is_minigrid_view, make_encoder
 from pagar_bench.reward.card import (COMMON_KEYS, CONFIG_FILE, FORMAT, FORMAT_VERSION, WEIGHTS_FILE, check_choice,
-                                     check_hidden, is_number, load_weights, read_config, space_from_description)
+                                     check_hidden, load_weights, read_config, space_from_description)
 from pagar_bench.spaces import check_matches, describe
+from pagar_bench.validation import is_number
 
 #: File suffixes of formats that run code when loaded (pickle, torch.save, SB3 zips).
 PICKLE_SUFFIXES = frozenset({".pt", ".pth", ".pkl", ".pickle", ".zip", ".ckpt", ".bin", ".joblib"})

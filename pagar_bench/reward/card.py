@@ -37,27 +37,27 @@ _MAX_LAYERS = 8
 _MAX_WIDTH = 4096
 
 
-def is_number(x: Any) -> bool:
+def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and not math.isnan(x)
 
 
-def is_int(x: Any) -> bool:
+def _is_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool)
 
 
-def is_positive_int(x: Any) -> bool:
+def _is_positive_int(x: Any) -> bool:
     return isinstance(x, int) and not isinstance(x, bool) and x > 0
 
 
 def check_hidden(hidden: Any) -> tuple[int, ...]:
     is_list = isinstance(hidden, Sequence) and not isinstance(hidden, (str, bytes))
-    if not is_list or not all(is_positive_int(h) for h in hidden):
+    if not is_list or not all(_is_positive_int(h) for h in hidden):
         raise PagarBenchError(f"hidden must be a list of positive layer sizes, got {hidden!r}")
     return tuple(hidden)
 
 
 def check_alpha(alpha: Any) -> None:
-    if not is_number(alpha) or not 0 < alpha < math.inf:
+    if not _is_number(alpha) or not 0 < alpha < math.inf:
         raise PagarBenchError(f"alpha must be a positive finite number, got {alpha!r}")
 
 
@@ -132,12 +132,12 @@ def read_config(path: Path, kinds: dict[str, type]) -> dict[str, Any]:
         )
     arch = config["architecture"]
     hidden = arch.get("hidden")
-    if isinstance(hidden, list) and (len(hidden) > _MAX_LAYERS or any(is_positive_int(h) and h > _MAX_WIDTH
+    if isinstance(hidden, list) and (len(hidden) > _MAX_LAYERS or any(_is_positive_int(h) and h > _MAX_WIDTH
                                                                      for h in hidden)):
         raise CorruptFileError(f"{path}: hidden sizes beyond {_MAX_LAYERS} layers of {_MAX_WIDTH} units; "
                                "not a reward pagar-bench saves")
     for key, cap in (("bottleneck", _MAX_WIDTH), ("value_samples", 1024)):
-        if is_positive_int(arch.get(key)) and arch[key] > cap:
+        if _is_positive_int(arch.get(key)) and arch[key] > cap:
             raise CorruptFileError(f"{path}: {key} {arch[key]} is above {cap}; not a reward pagar-bench saves")
     return config
 
@@ -158,7 +158,7 @@ def _bounds(values: Any, shape: tuple[int, ...], fill: Any, dtype: np.dtype, whe
 
 
 def _number(v: Any, where: str) -> float:
-    if not is_number(v):
+    if not _is_number(v):
         raise ValueError(f"{where} must be a list of numbers")
     return float(v)
 
@@ -169,7 +169,7 @@ def space_from_description(desc: dict[str, Any], path: Path, name: str) -> space
         kind = desc.get("type")
         if kind == "Box":
             shape = tuple(desc["shape"])
-            if not all(is_positive_int(s) for s in shape):
+            if not all(_is_positive_int(s) for s in shape):
                 raise ValueError("shape must be positive integers")
             if len(shape) > 8 or math.prod(shape) > _MAX_SPACE_SIZE:
                 raise ValueError(f"shape {shape} is larger than {_MAX_SPACE_SIZE} elements")
@@ -182,19 +182,19 @@ def space_from_description(desc: dict[str, Any], path: Path, name: str) -> space
             high = _bounds(desc.get("high"), shape, big, dtype, "high")
             return spaces.Box(low=low, high=high, shape=shape, dtype=dtype)
         if kind == "Discrete":
-            if not is_positive_int(desc["n"]) or desc["n"] > _MAX_ACTIONS or not is_int(desc.get("start", 0)):
+            if not _is_positive_int(desc["n"]) or desc["n"] > _MAX_ACTIONS or not _is_int(desc.get("start", 0)):
                 raise ValueError(f"n must be a positive integer up to {_MAX_ACTIONS}")
             return spaces.Discrete(desc["n"], start=desc.get("start", 0))
         if kind == "MultiDiscrete":
             nvec = desc["nvec"]
-            if (not isinstance(nvec, list) or not nvec or not all(is_positive_int(k) for k in nvec)
+            if (not isinstance(nvec, list) or not nvec or not all(_is_positive_int(k) for k in nvec)
                     or sum(nvec) > _MAX_ACTIONS):
                 raise ValueError(f"nvec must be a list of positive integers summing to at most {_MAX_ACTIONS}")
             return spaces.MultiDiscrete(nvec)
         if kind == "MultiBinary":
             n = desc["n"]
             sizes = n if isinstance(n, list) else [n]
-            if not sizes or not all(is_positive_int(k) for k in sizes) or math.prod(sizes) > _MAX_ACTIONS:
+            if not sizes or not all(_is_positive_int(k) for k in sizes) or math.prod(sizes) > _MAX_ACTIONS:
                 raise ValueError(f"n must be positive integers of at most {_MAX_ACTIONS} elements")
             return spaces.MultiBinary(n)
         raise ValueError(f"unsupported space type {kind!r}")

@@ -22,7 +22,8 @@ from torch import nn
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.networks import MLP
 from pagar_bench.reward.base import ACTIVATIONS, TRANSFORMS, LearnedReward, register_kind, reward_from_logits
-from pagar_bench.reward.card import check_alpha, check_choice, is_positive_int
+from pagar_bench.reward.card import check_alpha, check_choice
+from pagar_bench.validation import is_int
 
 
 @register_kind
@@ -60,7 +61,7 @@ class StateActionReward(LearnedReward):
         super().__init__(observation_space, action_space, **common)
         self._set_network_options(hidden, activation)
         self.transform = check_choice("transform", transform, TRANSFORMS)
-        if bottleneck is not None and not is_positive_int(bottleneck):
+        if bottleneck is not None and not (is_int(bottleneck) and bottleneck > 0):
             raise PagarBenchError(f"bottleneck must be a positive integer or None, got {bottleneck!r}")
         self.bottleneck = bottleneck
         in_dim = self.feature_dim + self._action_dim()
@@ -303,7 +304,7 @@ class ContinuousSoftQReward(LearnedReward):
             )
         super().__init__(observation_space, action_space, **common)
         check_alpha(alpha)
-        if not is_positive_int(value_samples):
+        if not (is_int(value_samples) and value_samples > 0):
             raise PagarBenchError(f"value_samples must be a positive integer, got {value_samples!r}")
         self._set_network_options(hidden, activation)
         self.alpha = float(alpha)
