@@ -13,9 +13,14 @@ resident memory is its own and the two cores are not shared between measurements
   paper's encoder, our PPO loop on the env's reward, and our GAIL and PAGAR-GAIL (the
   paper's settings: 16 envs x 128 steps per policy, 4 epochs of minibatch 256, 4
   full-batch reward steps), each also as a ratio to the stock env's raw step rate;
+- whole runs as a sweep makes them (``training.train`` into a folder, checkpoints and all) of
+  GAIL on PAGAR/Hopper-v0 (the ``hopper`` suite's budget and evaluation schedule) and on
+  PAGAR/DoorKey-6x6-v0 (the ``minigrid`` suite's): wall time, the share of it spent in
+  held-out evaluation, the episodes played, and the frames/s all in;
 - peak resident memory of each.
 
     python benchmarks/throughput.py            # writes benchmarks/results/throughput.json
+    python benchmarks/throughput.py --no-runs  # without the whole runs (minutes each)
 """
 
 from __future__ import annotations
@@ -127,6 +132,44 @@ def learner(algo: str, task: str, frames: int) -> dict:
     return {"frames_per_s": (lrn.frames - before) / elapsed, "peak_mb": _peak_mb()}
 
 
+def whole_run(algo: str, task: str, suite: str) -> dict:
+    """One run at the suite's budget and evaluation schedule, into a folder (checkpoints as a
+    sweep writes them); the time spent in held-out evaluation is measured around every call."""
+    import tempfile
+
+    import torch
+
+    from pagar_bench import training
+    from pagar_bench.tasks.suites import suite as get_suite
+
+    torch.set_num_threads(1)
+    s = get_suite(suite)
+    frames = s.tasks[task]
+    run = training.RunConfig(algo=algo, task=task, demos=10, frames=frames, seed=0, eval_every=s.eval_every(frames),
+                             eval_episodes=s.eval_episodes, final_eval_episodes=s.final_eval_episodes)
+    spent = {"s": 0.0, "episodes": 0, "steps": 0.0}
+    real = training.evaluate
+
+    def timed(*args, **kwargs):
+        start = time.perf_counter()
+        result = real(*args, **kwargs)
+        spent["s"] += time.perf_counter() - start
+        spent["episodes"] += result.episodes
+        spent["steps"] += result.mean_length * result.episodes
+        return result
+
+    training.evaluate = timed
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        record = training.train(run, Path(tmp) / "run", tensorboard=False)
+        wall = time.perf_counter() - start
+    return {"frames": record["frames"], "wall_s": wall, "eval_s": spent["s"], "eval_share": spent["s"] / wall,
+            "eval_episodes_played": spent["episodes"], "eval_steps_played": spent["steps"],
+            "eval_steps_per_s": spent["steps"] / max(spent["s"], 1e-9),
+            "frames_per_s": record["frames"] / wall, "frames_per_s_without_eval": record["frames"] / (wall - spent["s"]),
+            "final_success": record["final"]["success_rate"], "peak_mb": _peak_mb()}
+
+
 def _isolated(fn, *args) -> dict:
     with mp.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
         return pool.apply(fn, args)
@@ -137,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--raw-steps", type=int, default=30_000)
     parser.add_argument("--frames", type=int, default=30_000, help="training frames per measurement")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "throughput.json")
+    parser.add_argument("--no-runs", dest="runs", action="store_false", help="leave out the whole runs")
     args = parser.parse_args(argv)
     from pagar_bench.files import write_json_atomic
     from pagar_bench.provenance import git_commit, machine, versions
@@ -158,6 +202,10 @@ def main(argv: list[str] | None = None) -> int:
         ("train: GAIL, PAGAR/InvertedPendulum-v0", learner, ("gail", pend, args.frames)),
         ("train: PAGAR-GAIL, PAGAR/InvertedPendulum-v0", learner, ("pagar-gail", pend, args.frames)),
     ]
+    if args.runs:
+        plan += [("run: GAIL, PAGAR/Hopper-v0, hopper suite (300k frames)", whole_run, ("gail", "PAGAR/Hopper-v0", "hopper")),
+                 ("run: GAIL, PAGAR/DoorKey-6x6-v0, minigrid suite (600k frames)", whole_run,
+                  ("gail", dk, "minigrid"))]
     for name, fn, fargs in plan:
         rows[name] = _isolated(fn, *fargs)
         print(f"{name:56s} {rows[name]}", flush=True)
@@ -166,6 +214,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{'measurement':56s} {'per second':>12s} {'/ stock raw':>12s} {'peak MB':>9s}")
     for name, r in rows.items():
         rate = r.get("steps_per_s", r.get("frames_per_s"))
+        if name.startswith("run:"):
+            print(f"{name:56s} {rate:12,.0f} {'':>12s} {r['peak_mb']:9.0f}")
+            print(f"{'  of its wall time, held-out evaluation':56s} {r['eval_share']:12.1%} "
+                  f"({r['eval_s']:.1f} of {r['wall_s']:.1f} s, {r['eval_episodes_played']} episodes)")
+            continue
         ref = stock_pend if "Pendulum" in name else stock
         r["ratio_to_stock_raw"] = rate / ref
         print(f"{name:56s} {rate:12,.0f} {rate / ref:11.2f}x {r['peak_mb']:9.0f}")

@@ -145,10 +145,22 @@ def _episodes_one_env(policy: Any, task: TaskSpec, seeds: Sequence[int], determi
     return returns, lengths, flags
 
 
+def _batch_actor(model: Any, deterministic: bool) -> Callable[[np.ndarray], np.ndarray]:
+    """``obs batch -> actions`` as ``model.predict`` gives them; for the mean action of a Gaussian
+    actor-critic the same actions computed without SB3's per-call overhead."""
+    from pagar_bench.algorithms.rollout import greedy_gaussian_actor  # torch and SB3: only for SB3 models
+
+    fast = greedy_gaussian_actor(model) if deterministic else None
+    if fast is not None:
+        return fast
+    return lambda obs: model.predict(obs, deterministic=deterministic)[0]
+
+
 def _episodes_batched(model: Any, task: TaskSpec, seeds: Sequence[int], deterministic: bool,
                       n_envs: int) -> Episodes:
     """The same episodes (one per seed) on ``n_envs`` envs at once: one ``predict`` per step
     for the whole batch instead of one per env. Results come back in seed order."""
+    act = _batch_actor(model, deterministic)
     envs = [task.make() for _ in range(min(n_envs, len(seeds)))]
     pending = list(enumerate(seeds))
     slot: dict[int, list] = {}  # env index -> [episode index, obs, return, length]
@@ -164,7 +176,7 @@ def _episodes_batched(model: Any, task: TaskSpec, seeds: Sequence[int], determin
             start(i)
         while slot:
             active = sorted(slot)
-            actions, _ = model.predict(np.stack([slot[i][1] for i in active]), deterministic=deterministic)
+            actions = act(np.stack([slot[i][1] for i in active]))
             for j, i in enumerate(active):
                 obs, reward, terminated, truncated, info = envs[i].step(actions[j])
                 entry = slot[i]

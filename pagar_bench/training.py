@@ -315,9 +315,12 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
         tb = _TensorBoard(out_dir / "tb")
         learner.logger = tb
 
+    last_evaluation: list[Any] = [None, None]  # (frames, result) of the curve's latest point
+
     def evaluation_point(l) -> None:
         episodes = run.final_eval_episodes if l.frames >= run.frames else run.eval_episodes
         result = evaluate(l.policy, task, episodes=episodes, deterministic=run.eval_deterministic)
+        last_evaluation[:] = [l.frames, result]
         curve.append({
             "frames": l.frames,
             "protagonist_frames": l.protagonist_frames,
@@ -371,7 +374,13 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
     finally:
         if tb is not None:
             tb.close()
-    final = evaluate(learner.policy, task, episodes=run.final_eval_episodes, deterministic=run.eval_deterministic)
+    frames_then, final = last_evaluation
+    # the curve's last point played the final episodes already: with the mean action (Box
+    # actions) the same policy on the same seeds plays them the same way, so it is the final
+    # verdict too. Sampled actions are drawn again: the final verdict is an independent draw
+    if not (run.eval_deterministic and frames_then == learner.frames and final is not None
+            and final.episodes == run.final_eval_episodes):
+        final = evaluate(learner.policy, task, episodes=run.final_eval_episodes, deterministic=run.eval_deterministic)
     result = record("finished", {k: v for k, v in final.to_dict().items() if k != "seeds"})
     if out_dir is not None:
         learner.save(out_dir / "learner")

@@ -98,3 +98,41 @@ def test_play_episode_keeps_a_trace_that_matches_its_return():
     assert np.array_equal(trace.observations[0]["image"] if isinstance(first, dict) else trace.observations[0],
                           first["image"] if isinstance(first, dict) else first)
     env.close()
+
+
+@pytest.mark.parametrize("task_id", ["PAGAR/InvertedPendulum-v0", "PAGAR/Hopper-v0"])
+def test_the_greedy_gaussian_actor_takes_the_actions_sb3_predict_takes(task_id, monkeypatch):
+    import numpy as np
+    import torch
+
+    from pagar_bench.algorithms import rollout
+    from pagar_bench.algorithms.ppo import PPOConfig, make_actor_critic
+    from pagar_bench.tasks import spec
+
+    task = spec(task_id)
+    venv = rollout.make_vec_env(task, 2, seed=0)
+    model = make_actor_critic(venv, PPOConfig.for_task(task), seed=3)
+    with torch.no_grad():  # some means beyond the box: the clip must match too
+        bias = model.policy.action_net.bias
+        bias.add_(torch.linspace(-2.0, 2.0, bias.numel()) * float(venv.action_space.high.max()))
+        model.policy.action_net.weight.mul_(100.0)
+    obs = np.random.default_rng(0).normal(size=(64, *venv.observation_space.shape))
+    fast = rollout.greedy_gaussian_actor(model)
+    expected, _ = model.predict(obs, deterministic=True)
+    assert fast is not None and fast(obs).dtype == expected.dtype and np.array_equal(fast(obs), expected)
+    assert (np.abs(expected) == venv.action_space.high).any()  # the clip was exercised
+    # whole evaluations, the fast actor against SB3's predict: the same episodes, bit for bit
+    quick = evaluate(model, task, episodes=6, deterministic=True)
+    monkeypatch.setattr(rollout, "greedy_gaussian_actor", lambda model: None)
+    slow = evaluate(model, task, episodes=6, deterministic=True)
+    assert quick.to_dict() == slow.to_dict()
+
+
+def test_the_greedy_gaussian_actor_leaves_other_models_to_predict():
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    from pagar_bench.algorithms.rollout import greedy_gaussian_actor
+
+    assert greedy_gaussian_actor(PPO("MlpPolicy", gym.make(TASK), n_steps=64, device="cpu")) is None  # Discrete
+    assert greedy_gaussian_actor(object()) is None

@@ -1,6 +1,6 @@
 """Reproducibility: the same config and seed on the same machine give the same run record.
 
-Issue 6, "Reproducibility". For every algorithm a tiny run (a couple of thousand frames on
+For every algorithm a tiny run (a couple of thousand frames on
 DoorKey-5x5) is trained, then trained again from nothing but its own record
 (``RunConfig(**record["run"])``): the two records must be equal in every field but the
 ones that measure the machine rather than the run (wall times, peak memory, load
@@ -24,23 +24,25 @@ import os
 import shlex
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from pagar_bench import training
 from pagar_bench.algorithms import ALGORITHMS
 from digests import learner_digest
+from script_modules import load_script
+from tiny import tiny
 
 TASK = "PAGAR/DoorKey-5x5-v0"
-PPO_TINY = dict(n_envs=2, n_steps=32, minibatch_size=32, epochs=2)
-BUDGETS = {  # (frames, overrides): several iterations, every loss term exercised, a few seconds each
-    "pagar-gail": (768, dict(PPO_TINY, reward_steps=2)),
-    "pagar-vail": (768, dict(PPO_TINY, reward_steps=2)),
-    "pagar-firl": (768, dict(PPO_TINY, reward_steps=1)),  # each reward step fits f-IRL's classifier 20 times
-    "gail": (768, dict(PPO_TINY, reward_steps=2)),
-    "vail": (768, dict(PPO_TINY, reward_steps=2)),
-    "f-irl": (768, dict(PPO_TINY, reward_steps=2, classifier_steps=4, classifier_batch=64)),
-    "iq-learn": (384, dict(n_envs=1, learning_starts=128, buffer_size=4096, iteration_frames=64)),
+BUDGETS = {  # (frames, overrides): the tiny settings a little longer, every loss term exercised, seconds each
+    "pagar-gail": (768, tiny("pagar-gail", epochs=2, reward_steps=2)),
+    "pagar-vail": (768, tiny("pagar-vail", epochs=2, reward_steps=2)),
+    "pagar-firl": (768, tiny("pagar-firl", epochs=2)),  # each reward step fits f-IRL's classifier 20 times
+    "gail": (768, tiny("gail", epochs=2, reward_steps=2)),
+    "vail": (768, tiny("vail", epochs=2, reward_steps=2)),
+    "f-irl": (768, tiny("f-irl", epochs=2, reward_steps=2, classifier_steps=4, classifier_batch=64)),
+    "iq-learn": (384, tiny("iq-learn", learning_starts=128, iteration_frames=64)),
 }
 # evaluation dominates these runs (an untrained policy plays to the 250-step horizon), so
 # the curve has three points: frame 0, the middle and the end
@@ -140,3 +142,46 @@ def test_the_record_says_everything_needed_to_reproduce_it_and_its_command_does_
     again = json.loads((tmp_path / "again" / "run.json").read_text())
     a, b = _comparable(again), _comparable(record)
     assert a == b, sorted(k for k in a if a[k] != b.get(k))
+
+
+@pytest.mark.parametrize("task, deterministic", [("PAGAR/InvertedPendulum-v0", True), (TASK, False)])
+def test_the_final_episodes_are_played_once_with_the_mean_action_and_drawn_again_when_sampled(task, deterministic,
+                                                                                               monkeypatch):
+    played = []
+    real = training.evaluate
+    monkeypatch.setattr(training, "evaluate", lambda *a, **k: played.append(k["episodes"]) or real(*a, **k))
+    run = training.RunConfig(algo="gail", task=task, demos=2, frames=256, seed=7, eval_every=128, eval_episodes=2,
+                             final_eval_episodes=5, overrides=tiny("gail", n_steps=64))
+    record = training.train(run, tensorboard=False)
+    assert record["eval"]["deterministic"] is deterministic
+    last = record["curve"][-1]
+    assert last["frames"] == record["frames"] and last["episodes"] == record["final"]["episodes"] == 5
+    if deterministic:  # the last curve point's evaluation is the final verdict: played once
+        assert played == [2, 2, 5]
+        assert (last["success_rate"], last["mean_return"]) == (record["final"]["success_rate"],
+                                                               record["final"]["mean_return"])
+    else:  # sampled actions: the final verdict is an independent draw of the same episodes
+        assert played == [2, 2, 5, 5]
+
+
+GOLDEN = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "equivalence" / "1792b2c.json"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo, task", [("pagar-gail", "PAGAR/InvertedPendulum-v0"), ("iq-learn", TASK)])
+def test_a_run_gives_the_record_the_code_gave_before_it_was_restructured(algo, task):
+    """The records of ``benchmarks/equivalence.py`` at 1792b2c, before the learners were recomposed
+    and evaluation made cheaper: the same bytes (machine fields aside). A change that means to
+    change a number regenerates that file with the command in its module docstring."""
+    golden = next(r for r in json.loads(GOLDEN.read_text())["runs"]
+                  if (r["algo"], r["task"], r["overrides"]) == (algo, task, {}))
+    equivalence = load_script("benchmarks/equivalence.py")
+    run = training.RunConfig(**golden["record"]["run"])
+    record = training.train(run, tensorboard=False)
+    learner = record.pop("_learner")
+    ours = {k: v for k, v in record.items() if k not in equivalence.MACHINE_FIELDS}
+    ours["curve"] = [{k: v for k, v in p.items() if k != "wall_time_s"} for p in record["curve"]]
+    assert json.loads(json.dumps(ours)) == golden["record"]
+    from pagar_bench.algorithms.persistence import weights_digest
+
+    assert weights_digest(learner) == golden["weights"]

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution
-from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.vec_env import VecEnv
 
 from pagar_bench.tasks import train_seed
@@ -143,6 +143,32 @@ _LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 
 def _gaussian_log_prob(mean: torch.Tensor, log_std: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
     return (-0.5 * ((actions - mean) / log_std.exp()).pow(2) - log_std - _LOG_SQRT_2PI).sum(-1)
+
+
+def mean_actions(policy: ActorCriticPolicy, obs: torch.Tensor) -> torch.Tensor:
+    """The deterministic actions of a diagonal-Gaussian policy (its means), as SB3's
+    ``get_distribution(obs).mode()`` computes them, without building the distribution."""
+    features = BasePolicy.extract_features(policy, obs, policy.pi_features_extractor)
+    return policy.action_net(policy.mlp_extractor.forward_actor(features))
+
+
+def greedy_gaussian_actor(model: Any) -> Callable[[np.ndarray], np.ndarray] | None:
+    """``obs batch -> actions`` giving the same actions as ``model.predict(obs, deterministic=True)``
+    for an SB3 actor-critic with an unsquashed diagonal-Gaussian policy (PPO, A2C on Box
+    actions), at a fraction of its cost (no distribution object, no per-call mode switch);
+    ``None`` for any other model."""
+    policy = getattr(model, "policy", None)
+    if not isinstance(policy, ActorCriticPolicy) or _lean_kind(policy) != "gaussian":
+        return None
+    space, shape = policy.action_space, policy.observation_space.shape
+    policy.set_training_mode(False)  # what predict() does on every call
+
+    @torch.no_grad()
+    def act(obs: np.ndarray) -> np.ndarray:
+        actions = mean_actions(policy, torch.as_tensor(np.asarray(obs).reshape((-1, *shape))))
+        return np.clip(actions.numpy().reshape((-1, *space.shape)), space.low, space.high)
+
+    return act
 
 
 def sample_actions(policy: ActorCriticPolicy, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
