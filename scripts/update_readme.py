@@ -238,15 +238,28 @@ def table_throughput() -> str:
     if not t:
         return "_not measured yet: run `python benchmarks/throughput.py`_"
     rows = ["| measurement | per second | / stock raw step rate | peak memory (MB) |", "|---|---|---|---|"]
+    runs = ["| whole run | frames/s all in | frames/s without evaluation | held-out evaluation: share of the wall time "
+            "| episodes played | final success |", "|---|---|---|---|---|---|"]
     for name, r in t["rows"].items():
         rate = r.get("steps_per_s", r.get("frames_per_s"))
+        if name.startswith("run: "):
+            runs.append(f"| {name[5:]} | {rate:,.0f} | {r['frames_per_s_without_eval']:,.0f} | {r['eval_share']:.1%} "
+                        f"({r['eval_s']:.1f} of {r['wall_s']:.0f} s) | {r['eval_episodes_played']} | "
+                        f"{r['final_success']:.2f} |")
+            continue
         rows.append(f"| {name} | {rate:,.0f} | {r['ratio_to_stock_raw']:.2f}x | {r['peak_mb']:.0f} |")
     m = t["machine"]
-    return ("\n".join(rows) + f"\n\nOne run, each measurement in a fresh single-threaded process, on {m['cpus']} cores "
+    text = ("\n".join(rows) + f"\n\nOne run, each measurement in a fresh single-threaded process, on {m['cpus']} cores "
             f"(load {m['load_avg_1min']:.1f} at the end); `raw` rows are env steps/s with random actions, `train` rows "
             f"are training frames/s with every env interaction counted ({t['config']['frames']:,} frames after a "
             "warm-up). MiniGrid rows are relative to stock MiniGrid-DoorKey-6x6, InvertedPendulum rows to stock "
             "InvertedPendulum-v5. Produced by `python benchmarks/throughput.py`.")
+    if len(runs) > 2:
+        text += ("\n\n" + "\n".join(runs) + "\n\nWhole runs as a sweep makes them (`training.train` into a folder, "
+                 "checkpoints included) at the suite's budget and evaluation schedule (`hopper`: 10 checkpoints of 10 "
+                 "episodes; `minigrid`: 10 of 30), with 100 final episodes; the time in held-out evaluation is measured "
+                 "around each call. Same run of `python benchmarks/throughput.py`.")
+    return text
 
 
 def table_transfer() -> str:
