@@ -351,3 +351,35 @@ def test_soft_q_continuous_refuses_unbounded_or_discrete_actions():
         ContinuousSoftQReward(obs, spaces.Box(-np.inf, np.inf, (1,)))
     with pytest.raises(PagarBenchError, match="bounded Box"):
         ContinuousSoftQReward(obs, spaces.Discrete(3))
+
+
+def test_auto_alpha_falls_while_the_policy_is_too_random_and_rises_when_too_greedy(tmp_path):
+    learner = IQLearn(DOORKEY, 2, seed=0, auto_alpha=True, alpha=0.1, target_entropy=0.5)
+    obs = torch.as_tensor(learner.collector.obs)
+    assert learner.target_entropy == pytest.approx(0.5 * np.log(7))
+    with torch.no_grad():
+        learner.q.q_net[-1].weight.zero_()
+        learner.q.q_net[-1].bias.zero_()  # Q(s, .) flat: softmax(Q/alpha) uniform, entropy log 7 > target
+    before = learner.alpha
+    terms = learner._alpha_step(obs)
+    assert learner.alpha < before and terms["policy_entropy"].item() == pytest.approx(np.log(7), rel=1e-5)
+    with torch.no_grad():
+        learner.q.q_net[-1].bias.copy_(torch.arange(7.0) * 10.0)  # one action far ahead: entropy ~0 < target
+    low = learner.alpha
+    learner._alpha_step(obs)
+    assert learner.alpha > low
+    # every reader of alpha follows it: the exported reward's V(s'), the SB3 policy's softmax
+    assert learner.q.alpha == learner.q_target.alpha == learner.model.policy.q_net.alpha == learner.alpha
+    learner.save(tmp_path / "l", training_state=True)
+    back = Learner.load(tmp_path / "l", demos=learner.demos)
+    assert back.alpha == learner.alpha and back.model.policy.q_net.alpha == learner.alpha
+    assert "alpha" in back._optimizers() and back._extra_state()["log_alpha"] == learner._extra_state()["log_alpha"]
+    from pagar_bench.reward import LearnedReward
+
+    assert LearnedReward.load(tmp_path / "l" / "reward").alpha == pytest.approx(learner.alpha)
+
+
+def test_a_fixed_alpha_keeps_no_temperature_state():
+    learner = IQLearn(DOORKEY, 2, seed=0)
+    assert learner.log_alpha is None and "alpha" not in learner._optimizers()
+    assert "log_alpha" not in learner._extra_state() and learner.alpha == learner.config.alpha

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+import math
 from typing import Any, Callable, ClassVar, Sequence
 
 import numpy as np
@@ -75,7 +76,13 @@ class IQLearnConfig:
         lr: learning rate of Q (Adam).
         actor_lr: learning rate of the SAC actor (Box actions only).
         gamma: discount of the soft Bellman operator.
-        alpha: entropy temperature (fixed).
+        alpha: entropy temperature (fixed), or its start with ``auto_alpha``.
+        auto_alpha: learn the temperature so that the policy's entropy tracks
+            ``target_entropy`` (SAC's automatic temperature; SAC-discrete's for Discrete
+            actions): alpha then scales with Q, in V(s) and when acting.
+        target_entropy: with ``auto_alpha`` on Discrete actions, the target entropy of
+            softmax(Q/alpha) as a fraction of the largest, log |A|; on Box actions SAC's -|A|.
+        alpha_lr: learning rate of log alpha (Adam).
         alpha_chi: weight of the chi^2 regulariser, 1/(4 alpha_chi) E[r^2].
         use_target: V(s') from a target network (no gradient) instead of the online Q.
         tau: soft update of the target, theta' <- tau theta + (1 - tau) theta' (1.0: hard copy).
@@ -114,6 +121,9 @@ class IQLearnConfig:
     actor_lr: float = setting(3e-5, positive=True, high=10.0)
     gamma: float = setting(0.99, low=0.0, high=1.0)
     alpha: float = setting(0.01, positive=True)
+    auto_alpha: bool = False
+    target_entropy: float = setting(0.5, positive=True, high=1.0)
+    alpha_lr: float = setting(3e-4, positive=True, high=10.0)
     alpha_chi: float = setting(0.5, positive=True)
     use_target: bool = True  # the authors' discrete runs: False (docs/algorithms/iq_learn.md)
     tau: float = setting(0.005, positive=True, high=1.0)  # 1.0: a hard copy
@@ -126,6 +136,10 @@ class IQLearnConfig:
     chi2_rows: str = setting("all", choices=CHI2_ROWS)
     absorbing: str = setting("zero", choices=ABSORBING)
     iteration_frames: int = setting(256, low=1, high=1 << 20)  # not the authors': bookkeeping only
+
+    # fields added after runs were recorded, and the value those runs had (what the sweep
+    # compares a record without the field against: pagar_bench.protocol.learner_diff)
+    ADDED_FIELDS: ClassVar[dict[str, Any]] = {"auto_alpha": False, "target_entropy": 0.5, "alpha_lr": 3e-4}
 
     @classmethod
     def for_task(cls, task: TaskSpec, preset: str = "fast", **overrides: Any) -> "IQLearnConfig":
@@ -314,6 +328,29 @@ class IQLearn(Learner):
             self.expert.actions = self.q.normalise_actions(self.expert.actions)
         self.collector = OnlineCollector(self.venv, self.replay, self._act)
         self.updates = 0
+        self.log_alpha = self.alpha_optimizer = None
+        if c.auto_alpha:
+            self.log_alpha = torch.tensor(math.log(c.alpha), requires_grad=True)
+            self.alpha_optimizer = adam([self.log_alpha], lr=c.alpha_lr)
+            n_dims = int(np.prod(act_space.shape)) if not self.discrete else 0
+            # the entropy alpha steers toward: a fraction of log |A|, or SAC's -|A| for Box actions
+            self.target_entropy = c.target_entropy * math.log(act_space.n) if self.discrete else -float(n_dims)
+        self.alpha = c.alpha
+
+    @property
+    def alpha(self) -> float:
+        """The entropy temperature now: ``config.alpha``, or the learned one with ``auto_alpha``."""
+        return self._alpha
+
+    @alpha.setter
+    def alpha(self, value: float) -> None:
+        # everything that reads alpha: V(s) in the loss (here), the exported reward's V(s'),
+        # the SB3 model's softmax(Q/alpha)
+        self._alpha = value
+        self.q.alpha = self.q_target.alpha = value
+        if self.discrete:
+            policy = self.model.policy
+            policy.q_net.alpha = policy.q_net_target.alpha = policy._alpha = value
 
     # -- acting ------------------------------------------------------------------------
 
@@ -324,7 +361,7 @@ class IQLearn(Learner):
         if self.discrete:
             # a ~ softmax(Q(s, .) / alpha); a saturated Q (inf) must not make the probabilities
             # NaN (NaN weights, true divergence, are caught after the iteration)
-            logits = self.q.q_values(obs_t) / self.config.alpha
+            logits = self.q.q_values(obs_t) / self.alpha
             if not bool(torch.isfinite(logits).all()):
                 self.warn("q_nonfinite")
                 logits = torch.nan_to_num(logits, nan=0.0, posinf=1e30, neginf=-1e30)
@@ -349,13 +386,15 @@ class IQLearn(Learner):
         batch, is_expert = concat_batches(expert, online)
         if self.discrete:
             target = self.q_target.q_values if c.use_target else None
-            loss, terms = discrete_iq_loss(self.q.q_values, target, batch, is_expert, alpha=c.alpha,
+            loss, terms = discrete_iq_loss(self.q.q_values, target, batch, is_expert, alpha=self.alpha,
                                            gamma=c.gamma, alpha_chi=c.alpha_chi, **c.loss_options())
         else:
             loss, terms = self._continuous_loss(batch, is_expert)
         self.finite_step(self.critic_optimizer, loss, "critic")
         if not self.discrete:
             terms.update(self._actor_step(batch["obs"]))
+        if c.auto_alpha:
+            terms.update(self._alpha_step(batch["obs"]))
         self.updates += 1
         if c.use_target and self.updates % c.target_update_interval == 0:
             update_target(self.q, self.q_target, c.tau)
@@ -370,20 +409,34 @@ class IQLearn(Learner):
             a_pi, logp = self.q.actor.sample(f)
             a_next, logp_next = self.q.sample_actions(batch["next_obs"])
         # V(s) = Q(s, a~pi) - alpha log pi(a|s)
-        v_s = self.q.q_of_features(f, a_pi) - c.alpha * logp
+        v_s = self.q.q_of_features(f, a_pi) - self.alpha * logp
         # V(s') likewise, from the target critic (no gradient) or from the online one
         with torch.set_grad_enabled(not c.use_target):
             critic = self.q_target if c.use_target else self.q
-            v_next = critic.q_value(batch["next_obs"], a_next) - c.alpha * logp_next
+            v_next = critic.q_value(batch["next_obs"], a_next) - self.alpha * logp_next
         return iq_loss(q_sa, v_s, v_next, batch["terminated"], is_expert, c.gamma, c.alpha_chi, **c.loss_options())
 
     def _actor_step(self, obs: torch.Tensor) -> dict[str, torch.Tensor]:
         f = self.q.features(obs).detach()
         actions, logp = self.q.actor.sample(f)
         # SAC actor: min E_s[alpha log pi(a|s) - Q(s, a)], a ~ pi reparameterised
-        actor_loss = (self.config.alpha * logp - self.q.q_of_features(f, actions)).mean()
+        actor_loss = (self.alpha * logp - self.q.q_of_features(f, actions)).mean()
         self.finite_step(self.actor_optimizer, actor_loss, "actor")
         return {"actor_loss": actor_loss, "entropy": -logp.mean()}
+
+    def _alpha_step(self, obs: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One step of the automatic temperature: min_alpha E_s[log alpha (H(pi(.|s)) - H_target)],
+        so alpha falls while the policy's entropy is above the target and rises below it."""
+        with torch.no_grad():
+            if self.discrete:
+                log_pi = torch.log_softmax(self.q.q_values(obs) / self.alpha, dim=-1)
+                entropy = -(log_pi.exp() * log_pi).sum(-1)
+            else:
+                entropy = -self.q.sample_actions(obs)[1]
+        loss = self.log_alpha * (entropy - self.target_entropy).mean()
+        if self.finite_step(self.alpha_optimizer, loss, "alpha"):
+            self.alpha = float(self.log_alpha.detach().exp())
+        return {"alpha": torch.tensor(self.alpha), "policy_entropy": entropy.mean()}
 
     def _iteration(self) -> dict[str, float]:
         c = self.config
@@ -423,16 +476,28 @@ class IQLearn(Learner):
         opts = {"critic": self.critic_optimizer}
         if not self.discrete:
             opts["actor"] = self.actor_optimizer
+        if self.alpha_optimizer is not None:
+            opts["alpha"] = self.alpha_optimizer
         return opts
 
     def _extra_state(self) -> dict[str, Any]:
-        return {"updates": self.updates}
+        state: dict[str, Any] = {"updates": self.updates}
+        if self.log_alpha is not None:
+            state["log_alpha"] = float(self.log_alpha.detach())
+        return state
 
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         updates = state.get("updates", 0)
         if not isinstance(updates, int) or isinstance(updates, bool) or updates < 0:
             raise ValueError(f"updates must be a non-negative integer, got {updates!r}")
         self.updates = updates
+        if self.log_alpha is not None and "log_alpha" in state:
+            log_alpha = float(state["log_alpha"])
+            if not math.isfinite(log_alpha) or abs(log_alpha) > 50:
+                raise ValueError(f"log_alpha must be a finite number in [-50, 50], got {log_alpha!r}")
+            with torch.no_grad():
+                self.log_alpha.fill_(log_alpha)
+            self.alpha = float(self.log_alpha.detach().exp())
 
     def _extra_tensors(self) -> dict[str, torch.Tensor]:
         # checkpoints only: the online replay (its filled part) and where it writes next

@@ -1,0 +1,102 @@
+"""Is IQ-Learn's weakness its reward or its policy? Train IQ-Learn, then a fresh PPO on its reward.
+
+For each (demonstrations, seed): one IQ-Learn run (``training.train``, into
+``benchmarks/results/iq_learn_diagnosis/runs/<name>/``: its record and reward) and then a
+fresh SB3 PPO with the paper's MiniGrid settings trained on that reward alone
+(``retrain.retrain``), both judged on the same 100 held-out episodes. If PPO solves the task
+from IQ-Learn's reward where IQ-Learn's own soft-greedy policy does not, the reward is fine
+and the policy read from Q is the bottleneck.
+
+    python benchmarks/iq_learn_diagnosis.py                                     # DoorKey-6x6, seeds 100-101
+    python benchmarks/iq_learn_diagnosis.py --demos 10 --seeds 100 --set alpha=0.1 --name alpha0.1
+
+Seeds 100 and up: the leaderboard never uses them. Each run is its own process (one torch
+thread); ``--jobs 2`` runs two at a time. Writes ``benchmarks/results/iq_learn_diagnosis/<name>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results" / "iq_learn_diagnosis"
+
+
+def _parse_value(text: str):
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def one(task: str, demos: int, seed: int, frames: int, retrain_frames: int, overrides: dict, name: str) -> dict:
+    import torch
+
+    torch.set_num_threads(1)
+    from pagar_bench import training
+    from pagar_bench.retrain import retrain
+    from pagar_bench.tasks.suites import suite
+
+    grid = suite("minigrid")
+    run = training.RunConfig(algo="iq-learn", task=task, demos=demos, frames=frames, seed=seed,
+                             eval_every=grid.eval_every(frames), eval_episodes=grid.eval_episodes,
+                             final_eval_episodes=100, overrides=overrides)
+    folder = OUT / "runs" / f"{name}__{task.split('/')[-1]}__{demos}demos__seed{seed}"
+    start = time.perf_counter()
+    record = training.train(run, folder, tensorboard=False, resume=True)
+    trained = time.perf_counter() - start
+    greedy = None
+    learner = record.pop("_learner", None)
+    if learner is not None:
+        from pagar_bench.acceptance import evaluate
+
+        greedy = evaluate(learner.policy, task, episodes=100, deterministic=True).success_rate
+    fresh = retrain(folder / "reward", task, algo="ppo", frames=retrain_frames, seed=seed, eval_episodes=100,
+                    out=folder / "retrain")
+    fresh.pop("_model", None)
+    return {"task": task, "demos": demos, "seed": seed, "frames": record["frames"], "overrides": overrides,
+            "iq_learn_success": record["final"]["success_rate"], "iq_learn_greedy_success": greedy,
+            "iq_learn_curve": [(p["frames"], p["success_rate"]) for p in record["curve"]],
+            "fresh_ppo_frames": fresh["frames"], "fresh_ppo_success": fresh["final"]["success_rate"],
+            "train_s": round(trained, 1)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", default="PAGAR/DoorKey-6x6-v0")
+    parser.add_argument("--demos", type=int, nargs="+", default=[10, 1])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101])
+    parser.add_argument("--frames", type=int, default=600_000, help="IQ-Learn's frames (the leaderboard's budget)")
+    parser.add_argument("--retrain-frames", type=int, default=300_000, help="the fresh PPO's frames")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
+    parser.add_argument("--name", default="default")
+    parser.add_argument("--jobs", type=int, default=1)
+    args = parser.parse_args(argv)
+    overrides = {k: _parse_value(v) for k, v in (s.split("=", 1) for s in args.set)}
+    jobs = [(args.task, d, s, args.frames, args.retrain_frames, overrides, args.name)
+            for d in args.demos for s in args.seeds]
+    with mp.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
+        rows = pool.starmap(one, jobs)
+    print(f"{'demos':>5} {'seed':>5} {'IQ-Learn (sampled)':>18} {'IQ-Learn (greedy)':>17} {'fresh PPO':>10}")
+    for r in rows:
+        print(f"{r['demos']:>5} {r['seed']:>5} {r['iq_learn_success']:>18.2f} "
+              f"{r['iq_learn_greedy_success'] if r['iq_learn_greedy_success'] is not None else float('nan'):>17.2f} "
+              f"{r['fresh_ppo_success']:>10.2f}")
+    sys.path.insert(0, str(ROOT))
+    from pagar_bench.files import write_json_atomic
+    from pagar_bench.provenance import git_commit, versions
+
+    out = OUT / f"{args.name}.json"
+    write_json_atomic(out, {"benchmark": "iq_learn_diagnosis", "config": vars(args), "rows": rows,
+                            "git_commit": git_commit(), "versions": versions()})
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
