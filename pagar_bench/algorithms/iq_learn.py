@@ -37,7 +37,7 @@ from pagar_bench.validation import check_config, setting
 
 #: choices of :attr:`IQLearnConfig.value_loss` and :attr:`IQLearnConfig.absorbing`
 VALUE_LOSSES = ("value", "v0", "value_expert")
-ABSORBING = ("zero", "min", "repeat")
+ABSORBING = ("zero", "min", "max", "repeat")
 CHI2_ROWS = ("all", "expert")
 
 #: :meth:`IQLearnConfig.for_task`'s presets: per family, the fields that differ from the
@@ -102,7 +102,8 @@ class IQLearnConfig:
             expert's rows only, i.e. offline IQ-Learn fed by the expert buffer).
         absorbing: what follows a true termination: ``"zero"``, V(s_A) = 0 (IQ-Learn's); ``"min"``,
             V(s_A) = r_min / (1 - gamma) with r_min = -4 alpha_chi, the lowest reward the chi^2
-            objective gives (LS-IQ's bound); ``"repeat"``, the terminal transition's reward
+            objective gives (LS-IQ's bound: termination as failure); ``"max"``, r_max / (1 - gamma)
+            with r_max = 4 alpha_chi, the highest (termination as the goal); ``"repeat"``, the terminal transition's reward
             repeats forever in s_A, so Q(s, a) of a terminal transition is r / (1 - gamma) and
             its chi^2 penalty, summed over the repeats, is weighted 1 - gamma (LS-IQ's
             ``treat_absorbing_states`` with the IQ-Learn loss).
@@ -155,15 +156,16 @@ class IQLearnConfig:
         return cls(**base)
 
     def absorbing_value(self) -> float:
-        """V(s_A) of the absorbing state: 0, or LS-IQ's r_min / (1 - gamma) with r_min = -4 alpha_chi.
+        """V(s_A) of the absorbing state: 0, or LS-IQ's bounds r_min / (1 - gamma) (``"min"``) and
+        r_max / (1 - gamma) (``"max"``) with r_max = -r_min = 4 alpha_chi.
 
         With the chi^2 term c E_{E u pi}[r^2], c = 1 / (4 alpha_chi), the optimal implicit reward
-        is bounded below by -1/c where the expert never goes (LS-IQ, Al-Hafez et al. 2023); an
-        absorbing state only the policy reaches earns that reward forever.
+        lies in [-1/c, 1/c]: -1/c where only the policy goes, 1/c where only the expert does
+        (LS-IQ, Al-Hafez et al. 2023). An absorbing state only the policy reaches (a fall) earns
+        the lowest reward forever; one only the expert's episodes end in (a goal) the highest.
         """
-        if self.absorbing != "min":
-            return 0.0
-        return -4.0 * self.alpha_chi / (1.0 - self.gamma)
+        bound = 4.0 * self.alpha_chi / (1.0 - self.gamma)
+        return {"min": -bound, "max": bound}.get(self.absorbing, 0.0)
 
     def loss_options(self) -> dict[str, Any]:
         """:func:`iq_loss`'s keyword options under these settings."""
