@@ -175,9 +175,10 @@ def _cmd_retrain(args: argparse.Namespace) -> int:
 
     record = retrain(args.reward, args.task, algo=args.algo, frames=args.frames, seed=args.seed,
                      eval_episodes=args.eval_episodes, progress=not args.no_progress, out=args.out,
-                     transform=args.transform)
+                     transform=args.transform, as_trained=args.as_trained)
     final = record["final"]
-    print(f"{args.algo} retrained on the {record['reward_algorithm']} reward of {record['reward_task']}, "
+    print(f"{args.algo} retrained on the {record['reward_algorithm']} reward of {record['reward_task']} "
+          f"(read {record['reading']}), "
           f"judged on {record['task']}: success {final['success_rate']:.3f} "
           f"[{final['ci_low']:.3f}, {final['ci_high']:.3f}] over {final['episodes']} held-out episodes "
           f"({record['frames']} frames, {record['wall_time_s']:.0f} s)")
@@ -337,9 +338,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.add_argument("--eval-episodes", type=int, default=100, help="held-out episodes (default 100)")
     p.add_argument("--out", help="write retrain.json here")
-    p.add_argument("--transform", choices=["log(1-D)", "-log(D)", "log(1-D)-log(D)"],
-                   help="read a discriminator reward this way (default: as trained); log(1-D) is a cost "
-                        "(pays only for ending episodes well), -log(D) a bonus")
+    reading = p.add_mutually_exclusive_group()
+    reading.add_argument("--transform", choices=["log(1-D)", "-log(D)", "log(1-D)-log(D)"],
+                         help="read a discriminator reward this way (default: the reading its card recommends, "
+                              "serve_as, else as trained); log(1-D) is a cost (pays only for ending episodes well), "
+                              "-log(D) a bonus")
+    reading.add_argument("--as-trained", action="store_true",
+                         help="read the reward as it was trained, whatever reading its card recommends")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_retrain)
 

@@ -52,10 +52,11 @@ def make_sb3_model(algo: str, venv, task: TaskSpec, seed: int, **kwargs: Any):
 def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "ppo", frames: int = 100_000,
             seed: int = 0, n_envs: int | None = None, eval_episodes: int = 100, deterministic: bool = False,
             progress: bool = False, out: str | os.PathLike | None = None,
-            transform: str | None = None) -> dict[str, Any]:
+            transform: str | None = None, as_trained: bool = False) -> dict[str, Any]:
     """Train ``algo`` from scratch on the reward saved in ``reward_dir``, on ``task``.
 
-    ``transform`` reads a discriminator reward (GAIL, VAIL, PAGAR-GAIL/VAIL) another way
+    The reward is read as its card's ``serve_as`` recommends (as trained where it names
+    none), or as trained with ``as_trained``. ``transform`` reads a discriminator reward (GAIL, VAIL, PAGAR-GAIL/VAIL) another way
     than it was trained with: ``"log(1-D)"`` (a cost, <= 0), ``"-log(D)"`` (a bonus, >= 0)
     or ``"log(1-D)-log(D)"`` (the logit). The reading matters for a fresh agent: the
     logit pays it for (s, a) the discriminator last saw rarely, so wandering can pay
@@ -74,14 +75,14 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
     on_policy = SB3_ALGOS[algo][3]
     n_envs = n_envs or (16 if on_policy and task.family == "minigrid" else (4 if on_policy else 1))
     venv = make_task_vec_env([task.make for _ in range(n_envs)])
-    reward = LearnedReward.load(reward_dir, env=venv)  # refuses a reward of other spaces
+    reward = LearnedReward.load(reward_dir, env=venv, as_trained=as_trained)  # refuses a reward of other spaces
     if transform is not None:
-        if not hasattr(reward, "transform") or reward.kind != "state-action":
+        if transform not in reward.READINGS:
             raise PagarBenchError(f"transform applies to discriminator rewards (kind state-action); "
-                                  f"{reward_dir} holds a {reward.kind!r} reward")
-        if transform not in TRANSFORMS:
-            raise PagarBenchError(f"unknown transform {transform!r}; choose one of {', '.join(TRANSFORMS)}")
-        reward.transform = transform
+                                  f"{reward_dir} holds a {reward.kind!r} reward"
+                                  if not reward.READINGS else
+                                  f"unknown transform {transform!r}; choose one of {', '.join(TRANSFORMS)}")
+        reward.read_as(transform)
     venv.seed(train_seed(seed, 500))
     wrapped = VecLearnedReward(venv, reward)
     model = make_sb3_model(algo, wrapped, task, seed)
@@ -93,6 +94,7 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
         "reward_algorithm": reward.algorithm,
         "reward_task": reward.task,
         "transform": getattr(reward, "transform", None),
+        "reading": reward.reading,
         "task": task.id,
         "algo": algo,
         "frames": int(model.num_timesteps),

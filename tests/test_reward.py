@@ -375,3 +375,78 @@ def test_soft_q_rewards_saved_with_a_zero_absorbing_value_still_load(envs, tmp_p
     config_path.write_text(json.dumps(config))
     with pytest.raises(CorruptFileError, match="absorbing_value"):
         LearnedReward.load(tmp_path / "r")
+
+
+# ------------------------------------------------------------ the reading a fresh agent gets
+
+def test_a_card_without_serve_as_loads_as_trained_and_keeps_its_bytes(envs, tmp_path):
+    reward, _ = built(envs, DOORKEY, "state-action")
+    reward.save(tmp_path / "r")
+    card = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert "serve_as" not in card  # the cards of rewards served as trained are as before
+    loaded = LearnedReward.load(tmp_path / "r")
+    assert loaded.serve_as is None and loaded.reading == "log(1-D)-log(D)" == loaded.transform
+
+
+def test_serve_as_is_saved_and_applied_by_load_unless_the_trained_reading_is_asked_for(envs, tmp_path):
+    reward, batch = built(envs, DOORKEY, "state-action")
+    reward.serve_as = "log(1-D)"
+    reward.save(tmp_path / "r")
+    card = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert card["serve_as"] == "log(1-D)" and card["architecture"]["transform"] == "log(1-D)-log(D)"
+    obs, actions = torch.as_tensor(batch["obs"]), torch.as_tensor(batch["actions"])
+    served = LearnedReward.load(tmp_path / "r")
+    assert served.reading == "log(1-D)"
+    with torch.no_grad():
+        torch.testing.assert_close(served(obs, actions), -torch.nn.functional.softplus(served.logits(obs, actions)))
+    trained = LearnedReward.load(tmp_path / "r", as_trained=True)
+    assert trained.reading == "log(1-D)-log(D)" and trained.serve_as == "log(1-D)"
+    with torch.no_grad():
+        torch.testing.assert_close(trained(obs, actions), -trained.logits(obs, actions))
+    # a served reward saved again keeps its card: trained under the logit, served as the cost
+    served.save(tmp_path / "again")
+    assert json.loads((tmp_path / "again" / "config.json").read_text()) == card
+    # the wrappers, given the folder, serve the recommended reading
+    from pagar_bench.wrappers import LearnedRewardWrapper
+
+    assert LearnedRewardWrapper(gym.make(DOORKEY), tmp_path / "r").learned_reward.reading == "log(1-D)"
+
+
+@pytest.mark.parametrize(
+    "kind,serve_as,message",
+    [("state-action", "exp(D)", "is not a reading of kind 'state-action'"),
+     ("soft-q", "log(1-D)", "is not a reading of kind 'soft-q'"),
+     ("state-action", 3, "'serve_as' has the wrong type")],
+    ids=["unknown-reading", "kind-with-one-reading", "wrong-type"])
+def test_load_refuses_a_serve_as_the_kind_cannot_be_read_as(envs, tmp_path, kind, serve_as, message):
+    reward, _ = built(envs, DOORKEY, kind)
+    reward.save(tmp_path / "r")
+    _edit_config(tmp_path / "r", lambda c: c.update(serve_as=serve_as))
+    with pytest.raises(CorruptFileError, match=message) as caught:
+        LearnedReward.load(tmp_path / "r")
+    assert "\n" not in str(caught.value)
+    with pytest.raises(PagarBenchError, match="serve_as of a"):
+        reward.serve_as = "log(1-D)" if kind == "soft-q" else "exp(D)"
+
+
+def test_a_learner_that_sets_serve_as_saves_it_and_a_fresh_agent_gets_that_reading(tmp_path, tiny_config):
+    """The mechanism a learner recommends a reading with (which one each learner recommends
+    is its own decision: the registered learners set none)."""
+    from pagar_bench.algorithms.gail import GAIL
+    from pagar_bench.retrain import retrain
+
+    class ServedGAIL(GAIL):
+        def _build(self):
+            super()._build()
+            self.reward.serve_as = "log(1-D)"
+
+    learner = ServedGAIL(DOORKEY, demos=2, seed=0, **tiny_config("gail")).learn(128)
+    assert learner.reward.reading == "log(1-D)-log(D)"  # it trains as configured
+    learner.save(tmp_path / "learner")
+    assert json.loads((tmp_path / "learner" / "reward" / "config.json").read_text())["serve_as"] == "log(1-D)"
+    record = retrain(tmp_path / "learner" / "reward", DOORKEY, algo="a2c", frames=32, eval_episodes=2)
+    assert record["reading"] == "log(1-D)"
+    record = retrain(tmp_path / "learner" / "reward", DOORKEY, algo="a2c", frames=32, eval_episodes=2,
+                     as_trained=True)
+    assert record["reading"] == "log(1-D)-log(D)"
+    assert GAIL(DOORKEY, demos=2, seed=0, **tiny_config("gail")).reward.serve_as is None

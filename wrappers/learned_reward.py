@@ -3,10 +3,13 @@
 Both replace the env's reward with ``reward(s, a, s', terminated)`` of a
 :class:`~pagar_bench.reward.LearnedReward` and keep the env's own reward in
 ``info["original_reward"]``. Any SB3 / sb3-contrib algorithm trains on the result unchanged.
+Either takes the reward or the folder it was saved in, loaded with the reading its card
+recommends (``serve_as``; as trained where it names none).
 """
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import gymnasium as gym
@@ -18,6 +21,15 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 from pagar_bench.reward import LearnedReward
 
 
+def as_reward(reward: LearnedReward | str | os.PathLike, env: Any, what: str = "env") -> LearnedReward:
+    """``reward`` itself, or the reward saved in that folder read as its card recommends
+    (``serve_as``; :meth:`LearnedReward.load`); its spaces checked against ``env``'s."""
+    if isinstance(reward, (str, os.PathLike)):
+        return LearnedReward.load(reward, env=env)
+    reward.check_spaces(env, what)
+    return reward
+
+
 class LearnedRewardWrapper(gym.Wrapper):
     """Replaces the reward with a learned one; the env's own is kept in ``info["original_reward"]``.
 
@@ -27,12 +39,12 @@ class LearnedRewardWrapper(gym.Wrapper):
 
     Args:
         env: the env to wrap.
-        reward: the learned reward.
+        reward: the learned reward, or the folder it was saved in (:func:`as_reward`).
     """
 
-    def __init__(self, env: gym.Env, reward: LearnedReward):
+    def __init__(self, env: gym.Env, reward: LearnedReward | str | os.PathLike):
         super().__init__(env)
-        reward.check_spaces(env)
+        reward = as_reward(reward, env)
         self.learned_reward = reward
         self._obs: np.ndarray | None = None
 
@@ -64,12 +76,12 @@ class VecLearnedReward(VecEnvWrapper):
 
     Args:
         venv: the vectorised env to wrap.
-        reward: the learned reward.
+        reward: the learned reward, or the folder it was saved in (:func:`as_reward`).
     """
 
-    def __init__(self, venv: VecEnv, reward: LearnedReward):
+    def __init__(self, venv: VecEnv, reward: LearnedReward | str | os.PathLike):
         super().__init__(venv)
-        reward.check_spaces(venv, "vec env")
+        reward = as_reward(reward, venv, "vec env")
         self.learned_reward = reward
         self._obs: np.ndarray | None = None
         self._actions: np.ndarray | None = None

@@ -83,9 +83,15 @@ class LearnedReward(nn.Module):
         gamma: discount of the IRL method (used by ``"soft-q"``; recorded for all).
         algorithm: name of the algorithm that learned the reward (recorded).
         task: id of the task it was learned on (recorded).
+        serve_as: the reading a fresh agent gets by default, one of the kind's ``READINGS``
+            (saved in the card; :meth:`load` applies it unless asked for the trained
+            reading); None: as trained.
     """
 
     kind: ClassVar[str] = ""
+    #: the readings this kind's reward can be served in (``serve_as``, :meth:`read_as`); none
+    #: besides the one it was trained with for a kind that leaves it empty
+    READINGS: ClassVar[tuple[str, ...]] = ()
 
     def __init__(
         self,
@@ -97,6 +103,7 @@ class LearnedReward(nn.Module):
         gamma: float = 0.99,
         algorithm: str | None = None,
         task: str | None = None,
+        serve_as: str | None = None,
     ):
         super().__init__()
         if not isinstance(observation_space, spaces.Box):
@@ -124,6 +131,7 @@ class LearnedReward(nn.Module):
         self.gamma = float(gamma)
         self.algorithm = algorithm
         self.task = task
+        self.serve_as = serve_as
         self.nonfinite = 0  # NaN/inf rewards replaced by forward() since the owner last looked
         if normalize_obs:
             shape = observation_space.shape
@@ -131,6 +139,30 @@ class LearnedReward(nn.Module):
             self.register_buffer("obs_var", torch.ones(shape, dtype=torch.float64))
             self.register_buffer("obs_count", torch.zeros((), dtype=torch.float64))
         self.encoder, self.feature_dim = make_encoder(observation_space)
+
+    # -- readings ---------------------------------------------------------------------------
+
+    @property
+    def serve_as(self) -> str | None:
+        """The reading a fresh agent should get by default (None: as trained); saved in the card."""
+        return self._serve_as
+
+    @serve_as.setter
+    def serve_as(self, value: str | None) -> None:
+        if value is not None and (not isinstance(value, str) or value not in self.READINGS):
+            known = f"one of {', '.join(self.READINGS)}" if self.READINGS else "None: it has no other reading"
+            raise PagarBenchError(f"serve_as of a {self.kind!r} reward must be {known}; got {value!r}")
+        self._serve_as = value
+
+    @property
+    def reading(self) -> str:
+        """How the reward reads now: ``"as trained"`` for a kind with one reading (a
+        discriminator's: its ``transform``)."""
+        return "as trained"
+
+    def read_as(self, reading: str) -> None:
+        """Read the reward as ``reading`` (one of the kind's ``READINGS``) from now on."""
+        raise PagarBenchError(f"a {self.kind!r} reward has one reading (as trained); {reading!r} is none of its")
 
     # -- what a kind provides -------------------------------------------------------------
 
@@ -330,6 +362,8 @@ class LearnedReward(nn.Module):
             "gamma": self.gamma,
             "algorithm": self.algorithm,
             "task": self.task,
+            # only where one is set: the cards of rewards served as trained are as they were
+            **({"serve_as": self.serve_as} if self.serve_as is not None else {}),
             "pagar_bench_version": __version__,
         }
 
@@ -363,12 +397,16 @@ class LearnedReward(nn.Module):
         return target
 
     @classmethod
-    def load(cls, directory: str | os.PathLike, env: Any = None) -> LearnedReward:
+    def load(cls, directory: str | os.PathLike, env: Any = None, *, as_trained: bool = False) -> LearnedReward:
         """Rebuild a reward saved by :meth:`save`; never unpickles anything.
+
+        Where the card names a ``serve_as`` reading, the reward comes back read that way
+        (what a fresh agent should get), unless ``as_trained``.
 
         Args:
             directory: the directory :meth:`save` wrote.
             env: optional Gymnasium env or SB3 VecEnv whose spaces must match the reward's.
+            as_trained: read it as it was trained, whatever its card's ``serve_as``.
 
         Raises:
             UntrustedFileError: the directory holds a pickle-like file and no safetensors.
@@ -418,6 +456,8 @@ class LearnedReward(nn.Module):
         load_weights(reward, weights)
         if env is not None:
             reward.check_spaces(env)
+        if not as_trained and reward.serve_as is not None:
+            reward.read_as(reward.serve_as)
         return reward
 
 

@@ -26,7 +26,7 @@ FORMAT_VERSION = 1
 WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
 #: the card's settings every kind takes (the rest of a kind's arguments are its ``architecture``)
-COMMON_KEYS = {"normalize_obs", "clip", "gamma", "algorithm", "task"}
+COMMON_KEYS = {"normalize_obs", "clip", "gamma", "algorithm", "task", "serve_as"}
 _MAX_CONFIG_BYTES = 1 << 20
 _MAX_CONFIG_DEPTH = 16
 # sizes a loaded config may ask for: far above any task's, low enough that a hostile
@@ -81,6 +81,7 @@ _OPTIONAL = {
     "gamma": (int, float),
     "algorithm": (str, type(None)),
     "task": (str, type(None)),
+    "serve_as": (str, type(None)),  # the reading a fresh agent gets by default (absent or None: as trained)
     "pagar_bench_version": (str, type(None)),
 }
 
@@ -118,6 +119,11 @@ def read_config(path: Path, kinds: dict[str, type]) -> dict[str, Any]:
     kind = config["kind"]
     if kind not in kinds:
         raise CorruptFileError(f"{path}: unknown reward kind {kind!r}; known kinds: {', '.join(sorted(kinds))}")
+    readings = getattr(kinds[kind], "READINGS", ())
+    if config.get("serve_as") is not None and config["serve_as"] not in readings:
+        known = f"one of {', '.join(readings)}" if readings else "absent: the kind has one reading"
+        raise CorruptFileError(f"{path}: serve_as {str(config['serve_as'])[:80]!r} is not a reading of kind "
+                               f"{kind!r} ({known})")
     allowed = _architecture_keys(kinds[kind])
     legacy = config["architecture"].get("absorbing_value") if isinstance(config["architecture"], dict) else None
     if kind.startswith("soft-q") and "absorbing_value" in config["architecture"] and legacy == 0:

@@ -40,12 +40,15 @@ class StateActionReward(LearnedReward):
     Args:
         hidden: hidden sizes (default: 64 for MiniGrid views, 100, 100 for flat Boxes).
         activation: ``"tanh"`` (the paper's), ``"relu"`` or ``"elu"``.
-        transform: one of ``TRANSFORMS`` (see :func:`reward_from_logits`).
+        transform: one of ``TRANSFORMS`` (see :func:`reward_from_logits`): the reading it is
+            trained under, saved in its card (``trained_transform``); ``transform`` is the
+            reading it is served in now (:meth:`read_as`, or set it).
         bottleneck: VAIL's latent size, or ``None`` for GAIL.
         **common: see :class:`LearnedReward`.
     """
 
     kind = "state-action"
+    READINGS = TRANSFORMS
 
     def __init__(
         self,
@@ -61,6 +64,7 @@ class StateActionReward(LearnedReward):
         super().__init__(observation_space, action_space, **common)
         self._set_network_options(hidden, activation)
         self.transform = check_choice("transform", transform, TRANSFORMS)
+        self.trained_transform = self.transform  # what the card says; ``transform`` may be read another way
         if bottleneck is not None and not (is_int(bottleneck) and bottleneck > 0):
             raise PagarBenchError(f"bottleneck must be a positive integer or None, got {bottleneck!r}")
         self.bottleneck = bottleneck
@@ -73,9 +77,16 @@ class StateActionReward(LearnedReward):
         return {
             "hidden": list(self.hidden),
             "activation": self.activation,
-            "transform": self.transform,
+            "transform": self.trained_transform,
             "bottleneck": self.bottleneck,
         }
+
+    @property
+    def reading(self) -> str:
+        return self.transform
+
+    def read_as(self, reading: str) -> None:
+        self.transform = check_choice("reading", reading, TRANSFORMS)
 
     def encode(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """VAIL's encoder E(z | s, a): mean and log-variance, each ``(batch, bottleneck)``."""
