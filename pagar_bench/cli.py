@@ -252,17 +252,40 @@ def _cmd_publish(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_transfer(args: argparse.Namespace) -> int:
+    from pagar_bench.transfer import transfer_pass
+
+    try:
+        report = transfer_pass(args.results, task=args.task, of_task=args.of_task, workers=args.workers,
+                               frames=args.frames, episodes=args.episodes, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"\npagar-bench: transfer interrupted; the measurements that landed are in their records, "
+              "the same command carries on", file=sys.stderr)
+        return 130
+    print(f"transfer: {len(report.measured)} run(s) measured this time, {len(report.already)} measured before, "
+          f"{len(report.no_reward)} without a saved reward ({report.wall_time_s:.0f} s)")
+    if report.failed:
+        print(f"pagar-bench: {len(report.failed)} measurement(s) failed; running the same command again retries them",
+              file=sys.stderr)
+        return 1
+    if report.measured and (Path(args.results) / "leaderboard.json").is_file():
+        print(f"regenerate the leaderboards with: {PUBLISH_COMMAND}")
+    return 0
+
+
 def _cmd_submit(args: argparse.Namespace) -> int:
 
-    added, present, boards = submit(args.results, args.into)
-    print(f"{len(added)} run(s) added to {args.into}/runs" + (f", {len(present)} already there" if present else ""))
+    added, present, boards, updated, rewards = submit(args.results, args.into, reward=args.reward)
+    print(f"{len(added)} run(s) added to {args.into}/runs" + (f", {len(present)} already there" if present else "")
+          + (f", {len(updated)} given newer transfer measurements" if updated else "")
+          + (f"; the reward of {', '.join(rewards)} published beside its record" if rewards else ""))
     for name in added:
         board, why = boards[name]
         print(f"  {name}: board {board}" + (f" ({why})" if why else ""))
     if args.publish:
         publish(args.into, args.into, reps=args.reps)
         print(f"regenerated {args.into}")
-    elif added:
+    elif added or updated:
         print(f"regenerate the leaderboards with: {PUBLISH_COMMAND}")
     return 0
 
@@ -408,11 +431,33 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             p.add_argument("--out", default="leaderboards", help="leaderboard folder (default leaderboards)")
 
+    p = sub.add_parser("transfer", help="a fresh agent on each run's saved reward alone (the transfer metric)",
+                       description="For every record of RESULTS with its saved reward beside it (a sweep's "
+                                   "artifacts/<cell>/reward/, a leaderboard's runs/<suite>/<cell>.reward/) and no "
+                                   "measurement on the task yet: train a fresh SB3 agent (PPO with the paper's MiniGrid "
+                                   "settings for Discrete actions, SAC for Box) on that reward alone for the run's "
+                                   "protagonist frames, judge it on 100 held-out episodes by the task's own predicate, "
+                                   "and add the result to the record's transfer list. Resumable: killed and started "
+                                   "again, it measures only what is missing.")
+    p.add_argument("results", help="a sweep's results folder, a leaderboards folder or its runs/")
+    p.add_argument("--task", help="train and judge the fresh agents on this task (default: each run's own)")
+    p.add_argument("--of-task", metavar="TASK", help="only the runs learned on this task (e.g. SimpleCrossingS9N1 "
+                                                     "with --task SimpleCrossingS9N2)")
+    p.add_argument("--workers", type=int, help="measurements at once, one process each (default: the core count)")
+    p.add_argument("--frames", type=int, help="the fresh agent's frames (default: each run's protagonist frames; "
+                                              "other budgets are kept in the record but not shown on the boards)")
+    p.add_argument("--episodes", type=int, default=100, help="held-out episodes (default 100, what the boards show)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_transfer)
+
     p = sub.add_parser("submit", help="validate external results and add them to the leaderboards",
                        description="Validate a run record (or a JSON list of them) against the published schema "
                                    "(pagar_bench/schemas/run.schema.json) and add it to INTO/runs.")
     p.add_argument("results", help="RESULTS.json: one run record or a list of them")
     p.add_argument("--into", default="leaderboards", help="leaderboard folder (default leaderboards)")
+    p.add_argument("--reward", metavar="DIR",
+                   help="the run's saved reward (config.json + model.safetensors), published beside its record; "
+                        "one-run submissions only (default: RESULTS.reward/ beside RESULTS.json, if there)")
     p.add_argument("--publish", action="store_true", help="regenerate the leaderboards afterwards")
     p.add_argument("--reps", type=int, default=None, help="bootstrap resamples when publishing (default: publish's)")
     p.set_defaults(func=_cmd_submit)

@@ -319,11 +319,13 @@ def exclusive_lock(path: str | os.PathLike, busy: str) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def directory_lock(directory: str | os.PathLike, on_wait: Callable[[], None] | None = None) -> Iterator[None]:
+def directory_lock(directory: str | os.PathLike, on_wait: Callable[[], None] | None = None, *,
+                   busy: str | None = None) -> Iterator[None]:
     """Hold an exclusive advisory lock (``flock``) on the folder ``directory`` itself for the
     block, waiting for another holder to let go (``on_wait`` is called once first, if it must
-    wait); released when the block ends or the process dies. Locking the folder rather than
-    a file in it leaves nothing behind in a folder whose files are all published."""
+    wait; with ``busy``, :class:`PagarBenchError` with that message instead of waiting);
+    released when the block ends or the process dies. Locking the folder rather than a file
+    in it leaves nothing behind in a folder whose files are all published."""
     import fcntl
 
     directory = Path(directory)
@@ -337,6 +339,8 @@ def directory_lock(directory: str | os.PathLike, on_wait: Callable[[], None] | N
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
+                if busy is not None:
+                    raise PagarBenchError(busy) from None
                 if on_wait is not None:
                     on_wait()
                 fcntl.flock(fd, fcntl.LOCK_EX)

@@ -23,6 +23,7 @@ from pagar_bench.stats import (AGGREGATE_METRICS, DEFAULT_REPS, IMPROVEMENT_REPS
 from pagar_bench.tasks import spec
 from pagar_bench.tasks.references import normalised_return
 from pagar_bench.tasks.suites import SUITES
+from pagar_bench.transfer import on_board
 
 #: where a run's curve is read: fractions of its budget (the sample-efficiency x axis)
 CURVE_FRACTIONS = tuple(round(i / 10, 1) for i in range(11))
@@ -282,6 +283,61 @@ def check_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, A
     return out
 
 
+#: the question the transfer rows of a suite's claims answer (ours, not the paper's)
+TRANSFER_STATEMENT = "PAGAR's reward trains a fresh agent better than its base's"
+
+
+def _measured(runs: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The runs with a transfer entry on the boards (:func:`pagar_bench.transfer.on_board`), by seed."""
+    return sorted((r for r in runs if on_board(r) is not None), key=lambda r: r["seed"])
+
+
+def _transfer_matrix(runs: Mapping[str, Sequence[dict[str, Any]]], tasks: Sequence[str]) -> np.ndarray | None:
+    """The fresh agents' success ``[run, task]`` of the measured runs among ``runs`` (task ->
+    runs): on each task the lowest seeds, as many as the task with the fewest has; None
+    where a task has none."""
+    measured = {t: _measured(runs.get(t, [])) for t in tasks}
+    n = min(len(v) for v in measured.values())
+    if n == 0:
+        return None
+    return np.array([[on_board(r)["success_rate"] for r in measured[t][:n]] for t in tasks], dtype=float).T
+
+
+def _transfer_iqm(runs: Mapping[str, Sequence[dict[str, Any]]], tasks: Sequence[str], algo: str, *, reps: int,
+                  seed: int) -> dict[str, Any]:
+    """An algorithm's transfer cell: the IQM of its fresh agents' success with its 95% CI
+    (None before every task has a measured run) and how many runs it is over."""
+    m = _transfer_matrix(runs, tasks)
+    if m is None:
+        return {"transfer": None, "transfer_runs": 0}
+    agg = aggregates({algo: m}, reps=reps, seed=seed, label="transfer")
+    return {"transfer": _triple(agg[algo]["iqm"]), "transfer_runs": int(m.size)}
+
+
+def transfer_claims(suite: str, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], *, reps: int,
+                    seed: int) -> list[dict[str, Any]]:
+    """For each claim of the suite that sets a PAGAR variant against its own base
+    (pagar-gail > gail, pagar-vail > vail): P(candidate > baseline) on the success of the
+    fresh agents trained on their runs' rewards (:data:`TRANSFER_STATEMENT`), one row per
+    claimed task and one over all of them, as the claim rows; a row only where both sides
+    have ``MIN_CLAIM_RUNS`` measured runs on each of its tasks (their lowest seeds, as many
+    on every task as the fewest)."""
+    out = []
+    for claim in SUITES[suite].claims if suite in SUITES else ():
+        if claim.candidate != f"pagar-{claim.baseline}":
+            continue
+        pair = (claim.candidate, claim.baseline)
+        runs = {a: {t: by_algo.get(a, {}).get(t, []) for t in claim.tasks} for a in pair}
+        enough = [t for t in claim.tasks if all(len(_measured(runs[a][t])) >= MIN_CLAIM_RUNS for a in pair)]
+        for tasks in _claim_rows(claim, enough):
+            x, y = (_transfer_matrix(runs[a], tasks) for a in pair)
+            p = _triple(improvement_interval(x, y, reps, _claim_seed(seed, claim, "transfer", tasks)))
+            out.append({"candidate": claim.candidate, "baseline": claim.baseline, "statement": TRANSFER_STATEMENT,
+                        "on": [short_task(t) for t in tasks], "runs": [len(x), len(y)], "transfer": p,
+                        "verdict": verdict(p)})
+    return out
+
+
 def _ranked_tasks(tasks: list[str], by_algo: dict[str, dict[str, list]]) -> list[str]:
     """The tasks a board ranks over: of every task (the algorithms lacking one not ranked)
     and, for each k, the tasks every algorithm has run k times or more (all algorithms
@@ -305,7 +361,7 @@ def _span(runs: Sequence[dict[str, Any]], key: str) -> list[int]:
 
 
 def _per_task_row(task: str, algo: str, runs: Sequence[dict[str, Any]],
-                  success: tuple[float, float, float]) -> dict[str, Any]:
+                  success: tuple[float, float, float], transfer: Mapping[str, Any] | None = None) -> dict[str, Any]:
     norm = [normalised_return(task, r["final"]["mean_return"]) for r in runs]
     budgets = _budgets(runs)
     return {
@@ -317,6 +373,7 @@ def _per_task_row(task: str, algo: str, runs: Sequence[dict[str, Any]],
         **({"budget_max": budgets[-1]} if len(budgets) > 1 else {}),
         # the frames the runs' protagonists had (PAGAR's: about half the budget; the others' all of it)
         "protagonist_frames": _span(runs, "protagonist_frames"),
+        **(transfer or {}),  # a board without transfer measurements: none
     }
 
 
@@ -390,6 +447,8 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
     have_norm = all(not np.isnan(m).any() for m in normalised.values())
     agg = aggregates(success, reps=reps, seed=board_seed)
     agg_norm = aggregates(normalised, reps=reps, seed=board_seed, label="normalised") if have_norm else {}
+    # the fresh agents on the runs' rewards: only a board with measured runs says anything of them
+    measured = len(_measured(records))
     entries = []
     for algo in used:
         runs = [r for t in tasks for r in used[algo][t]]
@@ -409,6 +468,7 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
             "frames": _span(runs, "frames"),
             "protagonist_frames": _span(runs, "protagonist_frames"),
             "wall_time_s": round(float(np.median([r.get("wall_time_s", 0.0) for r in runs])), 1),
+            **(_transfer_iqm(used[algo], tasks, algo, reps=reps, seed=board_seed) if measured else {}),
         })
     def standing(e: dict[str, Any]) -> tuple[float, float, float]:
         return (-e["iqm"][0], -e["mean"][0], -e["acceptance"][0])
@@ -424,11 +484,14 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
         means = task_means({a: np.array([[r["final"]["success_rate"]] for r in rs]) for a, rs in ran.items()},
                            reps=reps, seed=board_seed, tasks=[task])
         for algo, runs in ran.items():
-            per_task.append(_per_task_row(task, algo, runs, means[algo][0]))
+            transfer = _transfer_iqm({task: runs}, [task], algo, reps=reps,
+                                     seed=seed_for(board_seed, "task transfer", task)) if measured else None
+            per_task.append(_per_task_row(task, algo, runs, means[algo][0], transfer))
         if task in partial:  # not ranked yet
             partial_tasks.append({"task": task, "runs": {a: len(rs) for a, rs in ran.items()}})
     pairs = improvement(success, reps=improvement_reps, seed=board_seed) if len(used) > 1 else {}
     claims = check_claims(suite, by_algo, reps=improvement_reps, seed=board_seed)
+    transferred = transfer_claims(suite, by_algo, reps=improvement_reps, seed=board_seed) if measured else []
     prof = profiles(success, reps=reps, seed=board_seed)
     curves = {a: np.stack([np.stack([curve_at_fractions(r) for r in used[a][t]]) for t in tasks], axis=1)
               for a in used}  # [run, task, checkpoint]
@@ -470,6 +533,9 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
                    "algos": {a: {"iqm": _triple(p), "low": _triple(lo), "high": _triple(hi),
                                  "protagonist_frames": prot_x[a]} for a, (p, lo, hi) in eff.items()}},
         "task_curves": task_curves,
+        # only where runs were measured: a board without is as it was before the metric
+        **({"transfer_runs": measured} if measured else {}),
+        **({"transfer_claims": transferred} if transferred else {}),
     }
 
 

@@ -59,17 +59,24 @@ def _html_table(header: Sequence[str], rows: Sequence[Sequence[str]], *, numeric
 def _board_html(board: dict[str, Any]) -> str:
     slug = board_slug(board)
     entries = board["entries"]
+    transfer = report.has_transfer(board)
+
+    def transfer_value(row: dict[str, Any]) -> list[Any]:  # the transfer column's sort key, where it has one
+        return [None if row.get("transfer") is None else row["transfer"][0]] if transfer else []
+
     values = [[e["rank"], e["algo"], e["acceptance"][0], e["iqm"][0], e["mean"][0], e["optimality_gap"][0],
                None if e["normalised_iqm"] is None else e["normalised_iqm"][0], e["frames"][1],
-               e["protagonist_frames"][1], e["runs_per_task"]] for e in entries]
+               e["protagonist_frames"][1], e["runs_per_task"], *transfer_value(e)] for e in entries]
     values = [[("" if v is None else v) for v in row] for row in values]
     parts = [f'<section id="{_e(slug)}">', f"<h2>{_e(board['title'])}</h2>", f"<p>{_e(report.suite_about(board['suite']))}</p>",
              f"<p>Tasks: {_e(', '.join(short_task(t) for t in board['tasks']))}. Ranked by IQM of the final "
              f"held-out success rate over runs and tasks ({_e(report.RANK_TIES)}), 95% stratified-bootstrap "
              f"intervals "
-             f"({_e(report.resamples_text(board))}); acceptable runs with a Wilson interval.</p>",
-             _html_table(report.LEADERBOARD_COLUMNS, report.leaderboard_rows(board), numeric=(0, 2, 3, 4, 5, 6, 7, 8, 9),
-                         values=values, table_id=f"leaderboard-{slug}", algo_columns=(1,))]
+             f"({_e(report.resamples_text(board))}); acceptable runs with a Wilson interval."
+             + (f" {_e(report.TRANSFER_EXPLAINED)}" if transfer else "") + "</p>",
+             _html_table(report.leaderboard_columns(board), report.leaderboard_rows(board),
+                         numeric=(0, 2, 3, 4, 5, 6, 7, 8, 9, 10), values=values, table_id=f"leaderboard-{slug}",
+                         algo_columns=(1,))]
     if board["unranked"]:
         parts.append("<p>Not ranked: " + "; ".join(f'<span class="algo">{_e(u["algo"])}</span> ({_e(u["reason"])})'
                                                    for u in board["unranked"]) + ".</p>")
@@ -77,10 +84,11 @@ def _board_html(board: dict[str, Any]) -> str:
     if waiting:
         parts.append(f"<p>{_e(waiting)}</p>")
     per_values = [[r["task"], r["algo"], r["runs"], r["budget"], r.get("protagonist_frames", [""])[0],
-                   r["success"][0], r["acceptable"], "" if r["normalised_return"] is None else r["normalised_return"]]
-                  for r in board["per_task"]]
+                   r["success"][0], r["acceptable"], "" if r["normalised_return"] is None else r["normalised_return"],
+                   *transfer_value(r)] for r in board["per_task"]]
+    per_values = [[("" if v is None else v) for v in row] for row in per_values]
     parts += [f"<h3>{_e(report.PER_TASK_TITLE)}</h3>",
-              _html_table(report.PER_TASK_COLUMNS, report.per_task_rows(board), numeric=(2, 3, 4, 5, 6, 7),
+              _html_table(report.per_task_columns(board), report.per_task_rows(board), numeric=(2, 3, 4, 5, 6, 7, 8),
                           values=per_values, table_id=f"tasks-{slug}", algo_columns=(1,))]
     if len(entries) > 1:
         header, rows = report.improvement_rows(board)
@@ -100,6 +108,11 @@ def _board_html(board: dict[str, Any]) -> str:
         explained, header, rows = contrast
         parts += [f"<p>{_e(explained)}</p>",
                   _html_table(header, rows, sortable=False, table_id=f"contrast-{slug}")]
+    transferred = report.transfer_claims_table([board])
+    if transferred:
+        parts += [f"<p>{_e(transferred[0])}</p>",
+                  _html_table(report.TRANSFER_CLAIM_COLUMNS, transferred[1], sortable=False,
+                              table_id=f"transfer-claims-{slug}")]
     figures = [f'<figure><img src="{_e(rel)}" alt="{_e(caption)}: {_e(board["title"])}">'
                f"<figcaption>{_e(caption)}</figcaption></figure>" for rel, caption in board_plots(board)]
     parts += ['<div class="plots">', *figures, "</div>", "</section>"]
@@ -107,8 +120,8 @@ def _board_html(board: dict[str, Any]) -> str:
 
 
 def index_html(boards: Sequence[dict[str, Any]], n_runs: int, progress: Mapping[str, str] | None = None,
-               provenance: str = "") -> str:
-    """The web page of ``boards`` (``progress``, ``provenance``: as for
+               provenance: str = "", rewards: int = 0) -> str:
+    """The web page of ``boards`` (``progress``, ``provenance``, ``rewards``: as for
     :func:`pagar_bench.report.index_markdown`)."""
     csp = (f"default-src 'none'; img-src 'self'; style-src {_csp_hash(_STYLE)}; script-src {_csp_hash(_SCRIPT)}; "
            "base-uri 'none'; form-action 'none'")
@@ -116,5 +129,7 @@ def index_html(boards: Sequence[dict[str, Any]], n_runs: int, progress: Mapping[
     progress_items = "".join(f"<li>{_e(suite)}: {_e(line)}</li>" for suite, line in (progress or {}).items() if line)
     body = "\n".join(_board_html(b) for b in boards) if boards else "<p>No results published yet.</p>"
     return _PAGE.substitute(csp=_e(csp), style=_STYLE, runs=n_runs, command=_e(PUBLISH_COMMAND),
-                            provenance=f"<p>{_e(provenance)}</p>" if provenance else "", nav=nav,
+                            provenance="".join(f"<p>{_e(text)}</p>" for text in (provenance,
+                                                                                 report.rewards_text(rewards, n_runs))
+                                               if text), nav=nav,
                             progress=progress_items, body=body, script=_SCRIPT)

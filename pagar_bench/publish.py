@@ -22,8 +22,9 @@ from pagar_bench.plots import board_plots, draw_plots
 from pagar_bench.records import SCHEMA_FILE
 from pagar_bench.report import index_markdown, provenance_text, suite_markdown, suite_progress
 from pagar_bench.stats import check_reps
-from pagar_bench.store import (PUBLISH_COMMAND, add_records, file_by_suite, last_index, load_records,
-                               load_records_with_paths, output_lock, runs_folder, suite_folders)
+from pagar_bench.store import (PUBLISH_COMMAND, REWARD_SUFFIX, add_records, file_by_suite, last_index, load_records,
+                               load_records_with_paths, output_lock, published_path, reward_path, runs_folder,
+                               suite_folders)
 from pagar_bench.tasks.suites import SUITES
 
 
@@ -62,7 +63,9 @@ def _publish(source: Path, out: Path, *, reps: int | None, seed: int, warn: Any)
     for problem in problems:
         warn(f"skipped {problem}")
     if source.resolve() != target_runs.resolve():
-        add_records(records, out, raw=[path.read_bytes() for _, path in found])
+        # each run's saved reward, where the folder keeps one (a sweep's artifacts/<cell>/reward/)
+        add_records(records, out, raw=[path.read_bytes() for _, path in found],
+                    rewards=[reward_path(path) for _, path in found])
         records, problems = load_records(target_runs)
         for problem in problems:
             warn(f"skipped {problem}")
@@ -80,8 +83,9 @@ def _publish(source: Path, out: Path, *, reps: int | None, seed: int, warn: Any)
     for suite in board_suites(boards):
         emit(f"{suite}.md", suite_markdown(suite, [b for b in boards if b["suite"] == suite], progress.get(suite, "")))
     provenance = provenance_text(records)
-    emit("README.md", index_markdown(boards, len(records), progress, provenance))
-    emit("index.html", index_html(boards, len(records), progress, provenance))
+    rewards = sum(published_path(target_runs, r).with_suffix(REWARD_SUFFIX).is_dir() for r in records)
+    emit("README.md", index_markdown(boards, len(records), progress, provenance, rewards))
+    emit("index.html", index_html(boards, len(records), progress, provenance, rewards))
     schema_rel = "schema/run.schema.json"
     (out / "schema").mkdir(parents=True, exist_ok=True)
     with atomic_file(out / schema_rel) as tmp:

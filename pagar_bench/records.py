@@ -16,7 +16,9 @@ sweep deciding whether a cell is finished, the statistics and the publisher, and
    cannot lower the bar), the fields repeated in ``run`` agree, frames and protagonist
    frames never decrease along the curve, protagonist frames never exceed all frames, and
    the curve runs from frame 0 to the run's frames and protagonist frames (the statistics
-   read it at fractions of the budget).
+   read it at fractions of the budget); the optional ``transfer`` entries (a fresh agent on
+   the run's saved reward, :mod:`pagar_bench.transfer`) name registered tasks by their ids,
+   one entry per task and protocol, with successes, rate and interval that agree.
 
 Every failure is an :class:`InvalidRunError`, one line naming the file, the field and the
 problem. The identity of a run - task, algorithm, demonstrations, seed - gives its file
@@ -40,6 +42,8 @@ from pagar_bench.provenance import git_commit, git_dirty, machine, versions
 from pagar_bench.tasks import spec
 
 RUN_SCHEMA_ID = "pagar-bench-run/1"  # the schema file's $id (and its "schema" const)
+#: the protocol (and its version) of the transfer entries :mod:`pagar_bench.transfer` makes now
+TRANSFER_PROTOCOL = "pagar-bench-transfer/1"
 SCHEMA_FILE = Path(__file__).resolve().parent / "schemas" / "run.schema.json"
 MAX_RECORD_BYTES = 1 << 20  # a real record is ~5 KB (a 2000-point curve ~400 KB)
 MAX_RECORD_DEPTH = 16
@@ -192,7 +196,28 @@ def validate_run(record: Any, what: str = "run record") -> dict[str, Any]:
                                       f"against threshold {task.acceptance}")
     if "successes" in final and abs(final["successes"] / final["episodes"] - final["success_rate"]) > 1e-9:
         raise bad("final.successes", "successes / episodes is not the success rate")
+    _check_transfer(record.get("transfer", []), bad)
     return record
+
+
+def _check_transfer(entries: list[dict[str, Any]], bad: Any) -> None:
+    """The checks of the ``transfer`` entries a schema cannot make."""
+    seen: set[tuple[str, str]] = set()
+    for i, entry in enumerate(entries):
+        where = f"transfer[{i}]"
+        try:
+            task = spec(entry["task"]).id
+        except PagarBenchError as e:
+            raise bad(f"{where}.task", str(e)) from None
+        if task != entry["task"]:
+            raise bad(f"{where}.task", f"{entry['task']!r} must be written as the task's id {task!r}")
+        if (task, entry["protocol"]) in seen:
+            raise bad(where, f"a second entry for {task} ({entry['protocol']}): one per task and protocol")
+        seen.add((task, entry["protocol"]))
+        if "successes" in entry and abs(entry["successes"] / entry["episodes"] - entry["success_rate"]) > 1e-9:
+            raise bad(f"{where}.successes", "successes / episodes is not the success rate")
+        if not entry.get("ci_low", 0.0) <= entry["success_rate"] <= entry.get("ci_high", 1.0):
+            raise bad(where, "the success rate lies outside its interval")
 
 
 def load_run(path: str | os.PathLike) -> dict[str, Any]:

@@ -11,8 +11,8 @@ import html
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from pagar_bench.leaderboard import (CONTRAST_READINGS, MIN_CLAIM_RUNS, board_key, board_suites, seed_list, short_task,
-                                     verdict)
+from pagar_bench.leaderboard import (CONTRAST_READINGS, MIN_CLAIM_RUNS, TRANSFER_STATEMENT, board_key, board_suites,
+                                     seed_list, short_task, verdict)
 from pagar_bench.plots import board_plots
 from pagar_bench.store import PUBLISH_COMMAND, published_path
 from pagar_bench.tasks.suites import SUITES
@@ -55,6 +55,34 @@ LEADERBOARD_COLUMNS = ("rank", "algorithm", "acceptable runs", "IQM success [95%
                        "protagonist frames per run (lowest-highest)", "seeds")
 
 
+#: the column a board with transfer measurements adds to its ranking and per-task tables (last)
+TRANSFER_COLUMN = "transfer: IQM success of a fresh agent on the run's reward [95% CI] (runs)"
+
+
+def has_transfer(board: Mapping[str, Any]) -> bool:
+    """Whether ``board`` has runs whose reward a fresh agent was trained on (it then shows them)."""
+    return board.get("transfer_runs", 0) > 0
+
+
+def leaderboard_columns(board: Mapping[str, Any]) -> tuple[str, ...]:
+    """The ranking table's columns: :data:`LEADERBOARD_COLUMNS`, and the transfer column where measured."""
+    return LEADERBOARD_COLUMNS + ((TRANSFER_COLUMN,) if has_transfer(board) else ())
+
+
+def per_task_columns(board: Mapping[str, Any]) -> tuple[str, ...]:
+    """The per-task table's columns: :data:`PER_TASK_COLUMNS`, and the transfer column where measured."""
+    return PER_TASK_COLUMNS + ((TRANSFER_COLUMN,) if has_transfer(board) else ())
+
+
+def transfer_cell(row: Mapping[str, Any]) -> list[str]:
+    """A row's transfer cell (none on a board without measurements): IQM [95% CI] (runs), "—" before any."""
+    if "transfer" not in row:
+        return []
+    if row["transfer"] is None:
+        return ["—"]
+    return [f"{fmt_interval(row['transfer'])} ({row['transfer_runs']} of {row['runs']} runs)"]
+
+
 def _rank_digits(entries: Sequence[dict[str, Any]]) -> list[int]:
     """Decimals of each entry's IQM and mean: 3 where the next rank up or down prints the same
     IQM at 2 (so that a rank decided below the printed digits shows why), else 2."""
@@ -79,7 +107,7 @@ def leaderboard_rows(board: dict[str, Any]) -> list[list[str]]:
                      f"[{e['acceptance'][1]:.2f}, {e['acceptance'][2]:.2f}]",
                      fmt_interval(e["iqm"], digits), fmt_interval(e["mean"], digits), fmt_interval(e["optimality_gap"]),
                      fmt_interval(e["normalised_iqm"]), fmt_frames(e["frames"]), fmt_frames(e["protagonist_frames"]),
-                     f"{e['seeds']} ({e['runs_per_task']} per task{left})"])
+                     f"{e['seeds']} ({e['runs_per_task']} per task{left})", *transfer_cell(e)])
     return rows
 
 
@@ -94,7 +122,7 @@ def per_task_rows(board: dict[str, Any]) -> list[list[str]]:
              f"{r['budget']:,}" + (f"-{r['budget_max']:,}" if "budget_max" in r else ""),
              fmt_frames(r["protagonist_frames"]) if "protagonist_frames" in r else "n/a", fmt_interval(r["success"]),
              f"{r['acceptable']}/{r['runs']}",
-             "n/a" if r["normalised_return"] is None else f"{r['normalised_return']:.2f}"]
+             "n/a" if r["normalised_return"] is None else f"{r['normalised_return']:.2f}", *transfer_cell(r)]
             for r in board["per_task"]]
 
 
@@ -125,7 +153,7 @@ def partial_tasks_text(board: dict[str, Any]) -> str:
 def ranking_summary(board: dict[str, Any], head: str) -> list[str]:
     """Markdown lines of a board in brief (the leaderboards' index, the README): ``head``, the
     ranking table and, mid-sweep, the tasks waiting beside it."""
-    parts = [head, "", markdown_table(LEADERBOARD_COLUMNS, leaderboard_rows(board)), ""]
+    parts = [head, "", markdown_table(leaderboard_columns(board), leaderboard_rows(board)), ""]
     waiting = partial_tasks_text(board)
     if waiting:
         parts += [md_escape(waiting), ""]
@@ -140,15 +168,15 @@ def board_markdown(board: dict[str, Any], heading: str = "###") -> str:
              f"{RANK_TIES}); "
              f"95% stratified-bootstrap intervals ({resamples_text(board)}). "
              "Acceptable runs: final policy in the task's acceptable set (success rate at least the task's "
-             "threshold), with a Wilson interval.", "",
-             markdown_table(LEADERBOARD_COLUMNS, leaderboard_rows(board))]
+             "threshold), with a Wilson interval." + (f" {TRANSFER_EXPLAINED}" if has_transfer(board) else ""), "",
+             markdown_table(leaderboard_columns(board), leaderboard_rows(board))]
     if board["unranked"]:
         parts += ["", "Not ranked: " + "; ".join(f"{md_escape(u['algo'])} ({md_escape(u['reason'])})"
                                                  for u in board["unranked"]) + "."]
     waiting = partial_tasks_text(board)
     if waiting:
         parts += ["", md_escape(waiting)]
-    parts += ["", f"{PER_TASK_TITLE}:", "", markdown_table(PER_TASK_COLUMNS, per_task_rows(board))]
+    parts += ["", f"{PER_TASK_TITLE}:", "", markdown_table(per_task_columns(board), per_task_rows(board))]
     if len(board["entries"]) > 1:
         header, rows = improvement_rows(board)
         parts += ["", "Probability of improvement, P(row > column) [95% CI]:", "", markdown_table(header, rows)]
@@ -210,6 +238,34 @@ def claim_rows(boards: Sequence[dict[str, Any]]) -> list[list[str]]:
                              fmt_interval(c["final"]), fmt_interval(c["area"]), fmt_interval(c.get("matched")),
                              fmt_interval(c.get("matched_area")), c["verdict"]])
     return rows
+
+
+TRANSFER_EXPLAINED = (
+    "Transfer: a fresh agent (SB3 PPO with the paper's MiniGrid settings for Discrete actions, SAC for Box) trained "
+    "on a run's saved reward alone, read as its card recommends, for the run's protagonist frames with the run's "
+    "seed, and judged by the task's own predicate on 100 held-out episodes (`pagar-bench transfer`); the IQM of "
+    "those agents' success with its 95% stratified-bootstrap CI over the runs measured so far (on each task the "
+    "lowest seeds, as many as the task with the fewest), of the runs in the row; — before every task has one.")
+
+TRANSFER_CLAIM_COLUMNS = ("demos", "candidate > baseline", "on", "runs per task",
+                          "P(cand. > base), fresh agent's success on the run's reward [95% CI]", "our runs say")
+
+
+def transfer_claims_table(boards: Sequence[dict[str, Any]]) -> tuple[str, list[list[str]]] | None:
+    """The transfer rows of a suite's claims (:func:`pagar_bench.leaderboard.transfer_claims`):
+    their explanation and rows; None where no board has one."""
+    rows = [[str(board["demos"]), f"{c['candidate']} > {c['baseline']}", ", ".join(c["on"]),
+             f"{c['runs'][0]} vs {c['runs'][1]}", fmt_interval(c["transfer"]), c["verdict"]]
+            for board in boards for c in board.get("transfer_claims", [])]
+    if not rows:
+        return None
+    explained = (f"{TRANSFER_STATEMENT}? Our question, not the paper's: are PAGAR's rewards more task-aligned than "
+                 f"its base's? P(candidate > baseline) on the success of the fresh agents trained on their runs' "
+                 f"rewards alone (the transfer column above), 95% stratified-bootstrap CI; one row per task of the "
+                 f"claim and one over all of them, each once both sides have {MIN_CLAIM_RUNS} measured runs per "
+                 f"task (their lowest seeds). Supported: the CI lies above 0.5; contradicted: below; tied: exactly "
+                 f"0.5 at the point and both ends; inconclusive otherwise.")
+    return explained, rows
 
 
 def contrast_table(boards: Sequence[dict[str, Any]]) -> tuple[str, list[str], list[list[str]]] | None:
@@ -365,6 +421,7 @@ def claims_markdown(boards: Sequence[dict[str, Any]], heading: str = "##") -> st
     said = dict.fromkeys(claim_quote(c) for c in claims)
     contrast = contrast_table(boards)
     short = claims_in_short(boards)
+    transferred = transfer_claims_table(boards)
     return "\n".join([f"{heading} What the paper claims, and what our runs say", "",
                       *["> " + md_escape(q) for q in said], "",
                       *[line for caveat in claim_caveats(claims) for line in (md_escape(caveat), "")],
@@ -372,7 +429,9 @@ def claims_markdown(boards: Sequence[dict[str, Any]], heading: str = "##") -> st
                       md_escape(CLAIMS_EXPLAINED), "",
                       *([md_escape(note), ""] if (note := claims_demo_note(claims)) else []),
                       markdown_table(CLAIM_COLUMNS, rows),
-                      *(["", md_escape(contrast[0]), "", markdown_table(contrast[1], contrast[2])] if contrast else [])])
+                      *(["", md_escape(contrast[0]), "", markdown_table(contrast[1], contrast[2])] if contrast else []),
+                      *(["", md_escape(transferred[0]), "", markdown_table(TRANSFER_CLAIM_COLUMNS, transferred[1])]
+                        if transferred else [])])
 
 
 def _grid_suite(record: dict[str, Any]) -> str | None:
@@ -449,10 +508,21 @@ def provenance_text(records: Iterable[dict[str, Any]]) -> str:
             f"commit holds: {', '.join(dirty)}.")
 
 
+def rewards_text(rewards: int, n_runs: int) -> str:
+    """What the index says of the rewards published beside their records (``""`` when none is)."""
+    if not rewards:
+        return ""
+    return (f"{rewards} of the {n_runs} published runs keep their learned reward beside their record "
+            "(runs/<suite>/<cell>.reward/: model.safetensors and its JSON card, no pickle), ready to train a fresh "
+            "agent on: LearnedReward.load(folder), the wrappers, or pagar-bench retrain --reward folder; "
+            "pagar-bench transfer measures them.")
+
+
 def index_markdown(boards: Sequence[dict[str, Any]], n_runs: int, progress: Mapping[str, str] | None = None,
-                   provenance: str = "") -> str:
+                   provenance: str = "", rewards: int = 0) -> str:
     """The leaderboards' index; ``progress``: suite -> its :func:`suite_progress` line;
-    ``provenance``: :func:`provenance_text`."""
+    ``provenance``: :func:`provenance_text`; ``rewards``: how many runs have their reward
+    beside their record (:func:`rewards_text`)."""
     parts = ["# Leaderboards", "",
              f"{n_runs} run records in [`runs/`](runs/), one JSON file per (task, algorithm, demonstrations, seed), "
              "filed by suite. "
@@ -460,7 +530,8 @@ def index_markdown(boards: Sequence[dict[str, Any]], n_runs: int, progress: Mapp
              "and is reproducible byte for byte (seeded bootstraps). The web page is [`index.html`](index.html). "
              "Add a sweep's results with `pagar-bench publish RESULTS_DIR --out leaderboards`, external results "
              "with `pagar-bench submit RESULTS.json` (validated against [`schema/run.schema.json`]"
-             "(schema/run.schema.json)).", "", *([md_escape(provenance), ""] if provenance else [])]
+             "(schema/run.schema.json)).", "", *([md_escape(provenance), ""] if provenance else []),
+             *([md_escape(said), ""] if (said := rewards_text(rewards, n_runs)) else [])]
     if not boards:
         parts += ["No results published yet."]
     for suite in board_suites(boards):

@@ -251,7 +251,7 @@ def _worker_main(conn: Any, parent_pid: int, job: Callable[..., Any], args: tupl
         conn.close()
 
 
-class _LocalBackend:
+class LocalBackend:
     """At most ``workers`` spawned processes, one per run, each reporting through a pipe."""
 
     retries_dead_workers = True
@@ -335,7 +335,7 @@ class _RayBackend:
             if address:
                 kwargs["address"] = address
             else:  # a local instance: as many CPUs as workers, a small object store (records are small)
-                kwargs.update(num_cpus=workers or _cores(), object_store_memory=200 * 2**20)
+                kwargs.update(num_cpus=workers or cores(), object_store_memory=200 * 2**20)
             ray.init(**kwargs)
         self.workers = workers or max(int(ray.cluster_resources().get("CPU", 1)), 1)
         self.retries = retries
@@ -377,7 +377,7 @@ class _RayBackend:
 
 # ------------------------------------------------------------------------------- the driver
 
-def _cores() -> int:
+def cores() -> int:
     """The cores this process may use (the affinity mask, which containers narrow), else the count."""
     try:
         return len(os.sched_getaffinity(0)) or 1
@@ -385,7 +385,7 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def _duration(seconds: float) -> str:
+def duration(seconds: float) -> str:
     seconds = int(round(seconds))
     h, rem = divmod(seconds, 3600)
     m, s = divmod(rem, 60)
@@ -456,11 +456,11 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
         if not todo:
             say(f"all {len(cells)} runs of the sweep are in {root / 'runs'}; nothing to do")
             return report
-        workers = max(1, min(config.workers or _cores(), len(todo)))
+        workers = max(1, min(config.workers or cores(), len(todo)))
         say(f"{len(cells)} runs in the grid: {len(done)} done, {len(todo)} to run, {workers} at a time "
             f"({config.backend} backend) -> {root / 'runs'}")
         backend = _RayBackend(workers if config.workers else None, config.ray_address, config.retries) \
-            if config.backend == "ray" else _LocalBackend(workers)
+            if config.backend == "ray" else LocalBackend(workers)
         shared_disk = config.backend == "local" or not config.ray_address
         pending = deque(todo)
         attempts: dict[str, int] = {}
@@ -502,10 +502,10 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
                         final = record["final"]
                         # a resumed run: this sweep's share of it, then the wall time its record counts (work
                         # lost after the last checkpoint of an interrupted sweep is in neither)
-                        whole = f" ({_duration(record['wall_time_s'])} recorded in all, resumed)" \
+                        whole = f" ({duration(record['wall_time_s'])} recorded in all, resumed)" \
                             if record.get("resumes") and "wall_time_s" in record else ""
                         say(f"done   {name}: success {final['success_rate']:.2f}"
-                            f"{' (acceptable)' if final['acceptable'] else ''}, {_duration(durations[-1])}{whole}")
+                            f"{' (acceptable)' if final['acceptable'] else ''}, {duration(durations[-1])}{whole}")
                         if config.publish_to:
                             _publish_now(root, config.publish_to, say)
                     elif status == "died" and backend.retries_dead_workers and attempts[name] <= config.retries:
@@ -522,7 +522,7 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
                 eta = eta_seconds(durations, [now - t for t in started.values()], len(pending), backend.workers)
                 failed = f", {len(report.failed)} failed" if report.failed else ""
                 bar.set_postfix_str(f"{len(started)} running, {len(pending)} left{failed}, "
-                                    f"ETA {'?' if eta is None else _duration(eta)}", refresh=not finished)
+                                    f"ETA {'?' if eta is None else duration(eta)}", refresh=not finished)
                 if finished:
                     bar.update(finished)
         finally:

@@ -79,4 +79,33 @@ def fake_job(run: dict, artifacts: bool = True) -> dict:
             marker.touch()
             os.kill(os.getpid(), signal.SIGKILL)
     record = make_record(run=run, success=(run["seed"] % 5) / 4, episodes=run["final_eval_episodes"])
-    return {"record": record, "files": {"reward/config.json": b"{}"} if artifacts else {}}
+    # a stand-in artifact: not a reward (publish would refuse one that is no saved reward)
+    return {"record": record, "files": {"learner/learner.json": b"{}"} if artifacts else {}}
+
+
+def with_transfer(record: dict, success: float, task: str | None = None, episodes: int = 100, **more) -> dict:
+    """``record`` with a transfer entry (a fresh agent's held-out ``success`` on ``task``,
+    default the run's own) as :func:`pagar_bench.transfer.measure` makes it by default."""
+    from pagar_bench.records import TRANSFER_PROTOCOL
+
+    successes = round(success * episodes)
+    entry = {"protocol": TRANSFER_PROTOCOL, "task": spec(task or record["task"]).id, "algo": "ppo",
+             "frames": record["protagonist_frames"], "budget": record["protagonist_frames"], "seed": record["seed"],
+             "episodes": episodes, "successes": successes, "deterministic": False, "reading": "log(1-D)-log(D)",
+             "success_rate": successes / episodes, "ci_low": 0.0, "ci_high": 1.0, "mean_return": 0.5,
+             "wall_time_s": 1.0, "git_commit": None, "git_dirty": False, **more}
+    return {**record, "transfer": [*record.get("transfer", []), entry]}
+
+
+def fake_transfer_job(record: dict, reward_dir: str, task: str, frames: int | None, episodes: int) -> dict:
+    """A transfer job that trains nothing: the entry :func:`with_transfer` makes, its success a
+    function of the seed. ``$SYNTHETIC_SLEEP``: it takes that long; ``$SYNTHETIC_CALLS`` (a
+    folder): each call leaves a file there; ``$SYNTHETIC_FAIL`` (a seed): that seed's runs raise."""
+    calls = os.environ.get("SYNTHETIC_CALLS")
+    if calls:
+        Path(calls, f"{record['task'].split('/')[-1]}-{record['algo']}-{record['seed']}-{time.time_ns()}").touch()
+    time.sleep(float(os.environ.get("SYNTHETIC_SLEEP", "0")))
+    if os.environ.get("SYNTHETIC_FAIL") == str(record["seed"]):
+        raise RuntimeError(f"seed {record['seed']} is set to fail")
+    entry = with_transfer(record, (record["seed"] % 5) / 4, task, episodes)["transfer"][-1]
+    return {**entry, "budget": frames or record["protagonist_frames"]}

@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -391,3 +392,159 @@ def test_a_publish_removes_what_a_killed_publish_left_behind(tmp_path):
     assert not any(p.exists() for p in left) and all(p.exists() for p in mine)
     assert {k: v for k, v in _digest(out).items() if not k.split("/")[-1].startswith(".")} == \
         {k: v for k, v in before.items() if not k.split("/")[-1].startswith(".")}  # the page itself unchanged
+
+
+# ------------------------------------------------- rewards beside records, transfer measurements
+
+def _save_reward(record: dict, folder: Path, **card) -> Path:
+    """An (untrained) saved reward whose card names ``record``'s run, ``card`` edits on top."""
+    import gymnasium as gym
+
+    from pagar_bench.reward import make_reward
+
+    env = gym.make(record["task"])
+    reward = make_reward("state-action", env.observation_space, env.action_space,
+                         **{"algorithm": record["algo"], "task": record["task"], **card})
+    return reward.save(folder)
+
+
+def _sweep_with_rewards(folder: Path, records) -> Path:
+    _results(folder, records)
+    for r in records:
+        _save_reward(r, folder / "artifacts" / cell_name(r["task"], r["algo"], r["demos"]["episodes"], r["seed"])
+                     / "reward")
+    return folder
+
+
+def test_publish_puts_a_sweeps_saved_reward_beside_its_record_and_never_replaces_it(tmp_path):
+    from pagar_bench.reward import LearnedReward
+    from pagar_bench.store import file_by_suite, is_published
+
+    records = _grid(seeds=[0])
+    sweep = _sweep_with_rewards(tmp_path / "sweep", records)
+    out = tmp_path / "leaderboards"
+    publish(sweep, out, reps=REPS)
+    cell = "DoorKey-6x6-v0__gail__10demos__seed0"
+    beside = out / "runs" / "minigrid-small" / f"{cell}.reward"
+    assert sorted(p.name for p in beside.iterdir()) == ["config.json", "model.safetensors"]
+    for name in ("config.json", "model.safetensors"):
+        assert (beside / name).read_bytes() == (sweep / "artifacts" / cell / "reward" / name).read_bytes()
+    assert LearnedReward.load(beside).algorithm == "gail" and is_published(sweep, out)
+    first = _digest(out)
+    publish(sweep, out, reps=REPS)
+    publish(out, out, reps=REPS)
+    assert _digest(out) == first
+    # the index says that rewards are there; the boards are those of the same records without
+    index = (out / "README.md").read_text()
+    assert "4 of the 4 published runs keep their learned reward beside their record" in index
+    bare = tmp_path / "bare"
+    publish(_results(tmp_path / "plain", records), bare, reps=REPS)
+    assert (bare / "minigrid-small.md").read_bytes() == (out / "minigrid-small.md").read_bytes()
+    assert "learned reward beside" not in (bare / "README.md").read_text()
+    # another reward for a published one: the whole batch refused, nothing replaced
+    other = _sweep_with_rewards(tmp_path / "other", records)
+    with pytest.raises(Exception, match=f"{cell}.reward already holds a different reward of cell {cell}"):
+        publish(other, out, reps=REPS)
+    assert _digest(out) == first
+    # filed by suite: a record moved from the flat layout takes its reward along
+    flat = tmp_path / "flat"
+    (flat / "runs").mkdir(parents=True)
+    shutil.copy(out / "runs" / "minigrid-small" / f"{cell}.json", flat / "runs" / f"{cell}.json")
+    shutil.copytree(beside, flat / "runs" / f"{cell}.reward")
+    file_by_suite(flat / "runs")
+    assert (flat / "runs" / "minigrid-small" / f"{cell}.reward" / "model.safetensors").is_file()
+    assert not (flat / "runs" / f"{cell}.reward").exists()
+
+
+@pytest.mark.parametrize("spoil,message", [
+    (lambda d: _edit_card(d, algorithm="vail"), "its card says a reward of 'vail' on 'PAGAR/DoorKey-6x6-v0', not of"),
+    (lambda d: _edit_card(d, task="PAGAR/DoorKey-5x5-v0"), "its card says a reward of 'gail' on 'PAGAR/DoorKey-5x5"),
+    (lambda d: (d / "model.safetensors").unlink(), "needs model.safetensors as a plain file"),
+    (lambda d: (d / "model.safetensors").write_bytes(b"\x80\x04K\x01."), "pagar-bench never unpickles"),
+    (lambda d: _edit_card(d, serve_as="exp(D)"), "serve_as 'exp(D)' is not a reading of kind"),
+], ids=["other-algorithm", "other-task", "no-weights", "pickle", "bad-reading"])
+def test_a_reward_that_is_not_the_runs_saved_reward_is_refused_and_nothing_is_published(tmp_path, capsys, spoil,
+                                                                                       message):
+    records = _grid(seeds=[0])
+    sweep = _sweep_with_rewards(tmp_path / "sweep", records)
+    spoil(sweep / "artifacts" / "DoorKey-6x6-v0__gail__10demos__seed0" / "reward")
+    out = tmp_path / "leaderboards"
+    assert main(["publish", str(sweep), "--out", str(out), "--reps", str(REPS)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
+    assert not list((out / "runs").rglob("*.json")) and not list((out / "runs").rglob("*.reward"))
+
+
+def _edit_card(folder: Path, **edit) -> None:
+    card = json.loads((folder / "config.json").read_text())
+    (folder / "config.json").write_text(json.dumps({**card, **edit}))
+
+
+def test_submit_publishes_the_reward_beside_a_one_run_submission(tmp_path, capsys):
+    from synthetic_runs import with_transfer
+
+    record = with_transfer(make_record("PAGAR/DoorKey-6x6-v0", "mine", 1, frames=300_000), 0.4)
+    sub = tmp_path / "mine.json"
+    sub.write_text(json.dumps(record))
+    _save_reward(record, tmp_path / "mine.reward")
+    out = tmp_path / "lb"
+    assert main(["submit", str(sub), "--into", str(out)]) == 0
+    assert "the reward of DoorKey-6x6-v0__mine__10demos__seed1 published beside its record" in capsys.readouterr().out
+    assert (out / "runs" / "minigrid-small" / "DoorKey-6x6-v0__mine__10demos__seed1.reward" / "config.json").is_file()
+    both = tmp_path / "both.json"
+    both.write_text(json.dumps([record, make_record("PAGAR/DoorKey-6x6-v0", "mine", 2, frames=300_000)]))
+    with pytest.raises(InvalidRunError, match="a reward goes with a submission of one run, this one holds 2"):
+        submit(both, out, reward=tmp_path / "mine.reward")
+
+
+def test_publish_takes_newer_transfer_measurements_of_a_published_run_and_never_replaces_one(tmp_path):
+    from synthetic_runs import with_transfer
+
+    out = tmp_path / "leaderboards"
+    plain = _grid(seeds=[0])
+    publish(_results(tmp_path / "a", plain), out, reps=REPS)
+    path = out / "runs" / "minigrid-small" / "DoorKey-6x6-v0__gail__10demos__seed0.json"
+    measured = [with_transfer(r, 0.25) if r["algo"] == "gail" else r for r in plain]
+    publish(_results(tmp_path / "b", measured), out, reps=REPS)  # the same runs, measured: taken
+    assert json.loads(path.read_text())["transfer"][0]["success_rate"] == 0.25
+    publish(_results(tmp_path / "c", plain), out, reps=REPS)  # the same runs, not measured: kept as they are
+    assert json.loads(path.read_text())["transfer"][0]["success_rate"] == 0.25
+    more = [with_transfer(r, 0.5, task="PAGAR/DoorKey-5x5-v0") for r in measured]  # a measurement on another task
+    publish(_results(tmp_path / "d", more), out, reps=REPS)
+    assert [e["task"] for e in json.loads(path.read_text())["transfer"]] == ["PAGAR/DoorKey-6x6-v0",
+                                                                              "PAGAR/DoorKey-5x5-v0"]
+    other = [with_transfer(r, 0.75) for r in plain]  # another measurement of the same: refused
+    with pytest.raises(Exception, match="already holds another transfer measurement on PAGAR/DoorKey-6x6-v0"):
+        publish(_results(tmp_path / "e", other), out, reps=REPS)
+    changed = [{**r, "wall_time_s": 2.0} for r in measured]  # measured and otherwise different: refused
+    with pytest.raises(Exception, match="already holds a different run of cell"):
+        publish(_results(tmp_path / "f", changed), out, reps=REPS)
+
+
+@pytest.mark.slow
+def test_the_boards_show_transfer_only_where_runs_were_measured_by_the_protocol(tmp_path):
+    """A transfer entry off the boards (other episodes, another task) changes no byte of a
+    board; measured runs add the column to the ranking and the per-task tables, of the
+    Markdown and of the page, and the claim rows PAGAR against its base once enough are."""
+    from synthetic_runs import with_transfer
+
+    grid = _grid(seeds=range(5))
+    base = tmp_path / "base"
+    publish(_results(tmp_path / "a", grid), base, reps=REPS)
+    off = tmp_path / "off"
+    publish(_results(tmp_path / "b", [with_transfer(with_transfer(r, 0.5, episodes=5), 0.5, task="DoorKey-5x5")
+                                      for r in grid]), off, reps=REPS)
+    same = [rel for rel in _digest(base) if not rel.startswith("runs/")]
+    assert {rel: _digest(base)[rel] for rel in same} == {rel: _digest(off)[rel] for rel in same}
+    measured = [with_transfer(r, 0.2 * r["seed"]) if r["seed"] < 4 or r["algo"] == "gail" else r for r in grid]
+    out = tmp_path / "measured"
+    data = publish(_results(tmp_path / "c", measured), out, reps=REPS)
+    (board,) = data["boards"]
+    assert board["transfer_runs"] == 18 and "transfer_claims" not in board  # minigrid-small has no claims
+    cells = {e["algo"]: (e["transfer"], e["transfer_runs"]) for e in board["entries"]}
+    assert cells["gail"][1] == 10 and cells["pagar-gail"][1] == 8  # 4 seeds on each task
+    md = (out / "minigrid-small.md").read_text()
+    assert md.count("transfer: IQM success of a fresh agent on the run's reward [95% CI] (runs)") == 2
+    assert "(8 of 10 runs) |" in md and "(4 of 5 runs) |" in md
+    page = (out / "index.html").read_text()
+    assert "<button type=\"button\">transfer: IQM success of a fresh agent" in page

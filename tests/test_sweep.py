@@ -70,7 +70,7 @@ def test_sweep_runs_missing_cells_only_and_never_touches_finished_ones(tmp_path)
     runs = tmp_path / "runs"
     before = _snapshot(runs)
     assert sorted(before) == sorted(f"{c.name}.json" for c in grid(_config(tmp_path)))
-    assert (tmp_path / "artifacts" / "DoorKey-5x5-v0__gail__2demos__seed1" / "reward" / "config.json").read_bytes() == b"{}"
+    assert (tmp_path / "artifacts" / "DoorKey-5x5-v0__gail__2demos__seed1" / "learner" / "learner.json").read_bytes() == b"{}"
     # a bigger grid over the same folder runs just the new cells
     report = sweep(_config(tmp_path, seeds=[0, 1, 2]), progress=False, log=lambda m: None, job=fake_job)
     assert report.already_done == 4 and sorted(report.completed) == [

@@ -3,7 +3,7 @@
 Three kinds of test, each over every loader a stranger's file
 can reach: demonstrations (``Demonstrations.load``), learned rewards (``LearnedReward.load``),
 learners (``Learner.load``: ``learner.json``, weights, optimiser and RNG state), run records
-(``records.load_run``, ``store.submit``) and checkpoints (``training.read_checkpoint``,
+(``records.load_run``, ``store.submit``, with a reward beside a submission) and checkpoints (``training.read_checkpoint``,
 ``training.resume``).
 
 1. Hostile files whose unpickling would create a marker file - a pickle, ``torch.save``
@@ -174,11 +174,19 @@ CASES = [
     ("run record", "run", "run/run.json", lambda p: records.load_run(p / "run" / "run.json"), CorruptFileError),
     ("submission", None, "submission.json", lambda p: store.submit(p / "submission.json", into=p / "board"),
      CorruptFileError),
+    ("reward beside a submission", "run", "run/run.reward/model.safetensors", lambda p: _submit_with_reward(p),
+     UntrustedFileError),
     ("checkpoint state.json", "killed", "killed/checkpoint/state.json",
      lambda p: training.resume(p / "killed", tensorboard=False), CorruptFileError),
     ("checkpoint weights", "killed", "killed/checkpoint/learner/weights.safetensors",
      lambda p: training.resume(p / "killed", tensorboard=False), UntrustedFileError),
 ]
+
+
+def _submit_with_reward(p: Path):
+    """A run submitted with a reward beside it whose weights are the payload (its card is the run's)."""
+    shutil.copy(p / "run" / "reward" / "config.json", p / "run" / "run.reward" / "config.json")
+    return store.submit(p / "run" / "run.json", into=p / "board")
 
 
 def _strip_and_load_reward(p: Path):
@@ -408,13 +416,17 @@ def _loads_or_refuses(load, *args) -> None:
 
 @pytest.fixture(scope="module")
 def originals(valid):
+    from synthetic_runs import with_transfer
+
     return {
         "demos": (valid / "demos.npz").read_bytes(),
-        "reward_config": json.loads((valid / "learner" / "reward" / "config.json").read_text()),
+        # the optional fields too: a recommended reading, a transfer measurement
+        "reward_config": {**json.loads((valid / "learner" / "reward" / "config.json").read_text()),
+                          "serve_as": "log(1-D)"},
         "reward_weights": (valid / "learner" / "reward" / "model.safetensors").read_bytes(),
         "learner_json": json.loads((valid / "learner" / "learner.json").read_text()),
         "learner_weights": (valid / "learner" / "weights.safetensors").read_bytes(),
-        "run": json.loads((valid / "run" / "run.json").read_text()),
+        "run": with_transfer(json.loads((valid / "run" / "run.json").read_text()), 0.5),
         "state": json.loads((valid / "killed" / "checkpoint" / "state.json").read_text()),
     }
 
@@ -496,9 +508,14 @@ def test_fuzzed_checkpoint_states_load_or_raise_our_error(valid, originals, data
         _loads_or_refuses(training.read_checkpoint, checkpoint)
 
 
-def test_the_valid_files_themselves_load(valid, monkeypatch):
+def test_the_valid_files_themselves_load(valid, originals, monkeypatch, tmp_path):
     """The fuzz tests start from files that load: a mutation is what makes them fail."""
     monkeypatch.setenv("PAGAR_BENCH_CACHE", str(valid / "cache"))
+    shutil.copytree(valid / "learner" / "reward", tmp_path / "reward")
+    (tmp_path / "reward" / "config.json").write_text(json.dumps(originals["reward_config"]))
+    assert LearnedReward.load(tmp_path / "reward").reading == "log(1-D)"
+    files.write_json_atomic(tmp_path / "run.json", originals["run"])
+    assert records.load_run(tmp_path / "run.json")["transfer"][0]["success_rate"] == 0.5
     assert len(Demonstrations.load(valid / "demos.npz", TASK)) == 2
     assert LearnedReward.load(valid / "learner" / "reward").kind == "state-action"
     assert Learner.load(valid / "learner").frames == 64
