@@ -678,3 +678,83 @@ def test_the_in_short_line_uses_each_rows_own_verdict_and_the_boards_title():
     older.pop("verdicts")  # a leaderboard.json from before the words were stored: judged from the stored P
     assert "gail inconclusive 0.70" in report.claims_in_short([{**board, "claims": [older]}])
     assert "gail contradicted 0.20" in report.claims_in_short([{**board, "claims": [older]}])  # CI below 0.5
+
+
+# ------------------------------------------------- transfer: a fresh agent on each run's reward
+
+def _measured_board(measured, tasks=(("PAGAR/DoorKey-6x6-v0", 600_000), ("PAGAR/SimpleCrossingS9N1-v0", 2_000_000)),
+                    algos=("pagar-gail", "gail"), seeds=range(6)):
+    """The minigrid board of ``algos`` x ``seeds`` on ``tasks``; ``measured(algo, task, seed)``:
+    the fresh agent's success on that run's reward, or None where the run was not measured."""
+    from synthetic_runs import with_transfer
+
+    records = []
+    for a in algos:
+        for s in seeds:
+            for task, frames in tasks:
+                r = make_record(task, a, s, frames=frames, success=0.5,
+                                protagonist_share=0.5 if a.startswith("pagar") else 1.0)
+                success = measured(a, task, s)
+                records.append(r if success is None else with_transfer(r, success))
+    (board,) = leaderboard.analyse(records, reps=REPS)
+    return board
+
+
+def test_the_transfer_column_is_the_iqm_of_the_measured_runs_lowest_seeds_as_many_on_every_task():
+    # gail: 4 seeds measured on DoorKey-6x6, 2 on S9N1; pagar-gail: none yet
+    success = {s: 0.1 * (s + 1) for s in range(6)}
+    board = _measured_board(lambda a, t, s: None if a == "pagar-gail" or s >= (4 if "DoorKey" in t else 2)
+                            else success[s])
+    assert board["transfer_runs"] == 6
+    gail = next(e for e in board["entries"] if e["algo"] == "gail")
+    expected = stats.aggregates({"gail": np.array([[success[s]] * 2 for s in range(2)])}, reps=REPS,
+                                seed=stats.seed_for(0, "board", "minigrid", "10", "optimal"), label="transfer")
+    assert gail["transfer"] == [round(v, 6) for v in expected["gail"]["iqm"]] and gail["transfer_runs"] == 4
+    pagar = next(e for e in board["entries"] if e["algo"] == "pagar-gail")
+    assert pagar["transfer"] is None and pagar["transfer_runs"] == 0
+    row = report.leaderboard_rows(board)[[e["algo"] for e in board["entries"]].index("gail")]
+    assert row[-1] == f"{report.fmt_interval(gail['transfer'])} (4 of 12 runs)"
+    assert report.leaderboard_rows(board)[[e["algo"] for e in board["entries"]].index("pagar-gail")][-1] == "—"
+    assert report.leaderboard_columns(board)[-1] == report.TRANSFER_COLUMN
+    # per task: every measured run of the task
+    per = {(r["algo"], r["task"]): r for r in board["per_task"]}
+    assert per[("gail", "PAGAR/DoorKey-6x6-v0")]["transfer_runs"] == 4
+    assert per[("gail", "PAGAR/SimpleCrossingS9N1-v0")]["transfer_runs"] == 2
+    assert per[("pagar-gail", "PAGAR/DoorKey-6x6-v0")]["transfer"] is None
+    assert "transfer_claims" not in board  # pagar-gail has no measured run
+
+
+def test_a_board_without_measured_runs_has_no_transfer_field_at_all():
+    board = _measured_board(lambda a, t, s: None, seeds=range(2))
+    assert "transfer_runs" not in board and "transfer_claims" not in board
+    assert all("transfer" not in e for e in board["entries"]) and all("transfer" not in r for r in board["per_task"])
+    assert report.leaderboard_columns(board) == report.LEADERBOARD_COLUMNS
+    assert report.per_task_columns(board) == report.PER_TASK_COLUMNS
+
+
+def test_pagars_reward_against_its_bases_is_a_claim_row_once_both_have_enough_measured_runs():
+    def measured(pagar_runs):
+        return lambda a, t, s: (0.9 if a == "pagar-gail" else 0.3) if s < (pagar_runs if a == "pagar-gail" else 6) \
+            else None
+
+    board = _measured_board(measured(6))
+    rows = board["transfer_claims"]
+    assert [r["on"] for r in rows] == [["DoorKey-6x6-v0"], ["SimpleCrossingS9N1-v0"],
+                                       ["DoorKey-6x6-v0", "SimpleCrossingS9N1-v0"]]
+    assert all(r["candidate"] == "pagar-gail" and r["baseline"] == "gail" and r["runs"] == [6, 6] for r in rows)
+    assert rows[-1]["transfer"] == [1.0, 1.0, 1.0] and rows[-1]["verdict"] == "supported"
+    assert rows[-1]["statement"] == "PAGAR's reward trains a fresh agent better than its base's"
+    text = report.claims_markdown([board])
+    assert "\n\nPAGAR's reward trains a fresh agent better than its base's? Our question" in text
+    assert "| 10 | pagar-gail &gt; gail | DoorKey-6x6-v0, SimpleCrossingS9N1-v0 | 6 vs 6 | 1.00 [1.00, 1.00] | " \
+           "supported |" in text
+    from pagar_bench.page import index_html
+
+    assert 'id="transfer-claims-minigrid-10demos"' in index_html([board], 24)  # and on the web page
+    # the candidate's reward beaten: contradicted; 4 measured runs of PAGAR's: no row yet
+    behind = _measured_board(lambda a, t, s: 0.2 if a == "pagar-gail" else 0.8)
+    assert behind["transfer_claims"][-1]["verdict"] == "contradicted"
+    assert "transfer_claims" not in _measured_board(measured(4))
+    # against IQ-Learn (not PAGAR's base): no transfer row
+    vs_iq = _measured_board(lambda a, t, s: 0.5, algos=("pagar-gail", "iq-learn"))
+    assert "transfer_claims" not in vs_iq
