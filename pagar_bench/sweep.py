@@ -419,6 +419,61 @@ def eta_seconds(durations: Sequence[float], running_elapsed: Sequence[float], le
     return work / max(min(workers, left + len(running_elapsed)), 1)
 
 
+class Say:
+    """Where a driver's messages go: to ``log`` where one is given, else above its progress
+    bar (``bar``, once there is one), else to stdout."""
+
+    def __init__(self, log: Callable[[str], None] | None = None):
+        self.log, self.bar = log, None
+
+    def __call__(self, message: str) -> None:
+        if self.log is not None:
+            self.log(message)
+        elif self.bar is not None:
+            self.bar.write(message)
+        else:
+            print(message, flush=True)
+
+
+def drive(backend: Any, pending: deque, launch: Callable[[Any], str],
+          land: Callable[[str, str, Any, str, float], str], bar: Any) -> None:
+    """Run the jobs of ``pending`` on ``backend`` (:class:`LocalBackend` or Ray's) until every
+    one has landed, keeping it full: ``launch(item)`` submits one and returns its key;
+    ``land(key, status, payload, details, seconds)`` takes its result (status ``"ok"``,
+    ``"error"`` or ``"died"``) and says ``"ok"``, ``"failed"`` or ``"retry"`` (having put it
+    back into ``pending``). ``bar`` (tqdm) counts the jobs landed and shows those running and
+    left, the failures and an ETA from the mean time of those that landed ok. The backend is
+    shut down and the bar closed at the end, or when anything (a KeyboardInterrupt) stops it."""
+    started: dict[str, float] = {}
+    durations: list[float] = []
+    failed = 0
+    try:
+        while pending or started:
+            while pending and backend.capacity() > 0:
+                started[launch(pending.popleft())] = time.time()
+            finished = 0
+            for key, status, payload, details in backend.wait(timeout=1.0):
+                seconds = time.time() - started.pop(key)
+                outcome = land(key, status, payload, details, seconds)
+                if outcome == "retry":
+                    continue
+                if outcome == "ok":
+                    durations.append(seconds)
+                else:
+                    failed += 1
+                finished += 1
+            now = time.time()
+            eta = eta_seconds(durations, [now - t for t in started.values()], len(pending), backend.workers)
+            more = f", {failed} failed" if failed else ""
+            bar.set_postfix_str(f"{len(started)} running, {len(pending)} left{more}, "
+                                f"ETA {'?' if eta is None else duration(eta)}", refresh=not finished)
+            if finished:
+                bar.update(finished)
+    finally:
+        backend.shutdown()
+        bar.close()
+
+
 def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], None] | None = None,
           job: Callable[..., Any] = run_cell) -> SweepReport:
     """Run every missing cell of ``config``'s grid into ``config.results``; see the module doc.
@@ -432,15 +487,7 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
     cells = grid(config)
     by_name = {c.name: c for c in cells}
     root = Path(config.results)
-    bar = None
-
-    def say(message: str) -> None:
-        if log is not None:
-            log(message)
-        elif bar is not None:
-            bar.write(message)
-        else:
-            print(message, flush=True)
+    say = Say(log)
 
     with sweep_lock(root):
         _clean_leftovers(root)
@@ -464,69 +511,57 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
         shared_disk = config.backend == "local" or not config.ray_address
         pending = deque(todo)
         attempts: dict[str, int] = {}
-        started: dict[str, float] = {}
-        durations: list[float] = []
-        bar = tqdm(total=len(cells), initial=len(done), unit="run", desc="sweep", disable=not progress,
-                   dynamic_ncols=True, file=sys.stderr, bar_format="{desc} |{bar}| {n}/{total} runs done{postfix}")
-        try:
-            while pending or started:
-                while pending and backend.capacity() > 0:
-                    cell = pending.popleft()
-                    attempts[cell.name] = attempts.get(cell.name, 0) + 1
-                    args: tuple = (dataclasses.asdict(cell.run), config.artifacts)
-                    if shared_disk and job is run_cell:
-                        workdir = root / "partial" / cell.name
-                        stale = _stale_checkpoint(workdir, cell.run)
-                        if stale:
-                            # its record would be refused by the next plan(): start over
-                            say(f"discard the checkpoint of {cell.name}, made with other settings "
-                                f"({describe_diff(stale)}); start over")
-                            shutil.rmtree(workdir, ignore_errors=True)
-                        if (workdir / "checkpoint").is_dir():
-                            say(f"resume {cell.name} from its last checkpoint")
-                        args += (str(workdir.resolve()),)
-                    backend.submit(cell.name, job, args)
-                    started[cell.name] = time.time()
-                finished = 0
-                for name, status, payload, details in backend.wait(timeout=1.0):
-                    cell, began = by_name[name], started.pop(name)
-                    if status == "ok":
-                        try:
-                            _commit(root, cell, payload, config.artifacts)
-                        except InvalidRunError as e:
-                            status, payload, details = "error", str(e), ""
-                    if status == "ok":
-                        durations.append(time.time() - began)
-                        report.completed.append(name)
-                        record = payload["record"]
-                        final = record["final"]
-                        # a resumed run: this sweep's share of it, then the wall time its record counts (work
-                        # lost after the last checkpoint of an interrupted sweep is in neither)
-                        whole = f" ({duration(record['wall_time_s'])} recorded in all, resumed)" \
-                            if record.get("resumes") and "wall_time_s" in record else ""
-                        say(f"done   {name}: success {final['success_rate']:.2f}"
-                            f"{' (acceptable)' if final['acceptable'] else ''}, {duration(durations[-1])}{whole}")
-                        if config.publish_to:
-                            _publish_now(root, config.publish_to, say)
-                    elif status == "died" and backend.retries_dead_workers and attempts[name] <= config.retries:
-                        say(f"retry  {name}: {details}")
-                        pending.appendleft(cell)
-                        continue
-                    else:
-                        message = payload if status == "error" else details
-                        _record_failure(root, cell, message, details, attempts[name])
-                        report.failed[name] = message
-                        say(f"FAILED {name}: {message}")
-                    finished += 1
-                now = time.time()
-                eta = eta_seconds(durations, [now - t for t in started.values()], len(pending), backend.workers)
-                failed = f", {len(report.failed)} failed" if report.failed else ""
-                bar.set_postfix_str(f"{len(started)} running, {len(pending)} left{failed}, "
-                                    f"ETA {'?' if eta is None else duration(eta)}", refresh=not finished)
-                if finished:
-                    bar.update(finished)
-        finally:
-            backend.shutdown()
-            bar.close()
+        say.bar = bar = tqdm(total=len(cells), initial=len(done), unit="run", desc="sweep", disable=not progress,
+                             dynamic_ncols=True, file=sys.stderr,
+                             bar_format="{desc} |{bar}| {n}/{total} runs done{postfix}")
+
+        def launch(cell: Cell) -> str:
+            attempts[cell.name] = attempts.get(cell.name, 0) + 1
+            args: tuple = (dataclasses.asdict(cell.run), config.artifacts)
+            if shared_disk and job is run_cell:
+                workdir = root / "partial" / cell.name
+                stale = _stale_checkpoint(workdir, cell.run)
+                if stale:
+                    # its record would be refused by the next plan(): start over
+                    say(f"discard the checkpoint of {cell.name}, made with other settings "
+                        f"({describe_diff(stale)}); start over")
+                    shutil.rmtree(workdir, ignore_errors=True)
+                if (workdir / "checkpoint").is_dir():
+                    say(f"resume {cell.name} from its last checkpoint")
+                args += (str(workdir.resolve()),)
+            backend.submit(cell.name, job, args)
+            return cell.name
+
+        def land(name: str, status: str, payload: Any, details: str, seconds: float) -> str:
+            cell = by_name[name]
+            if status == "ok":
+                try:
+                    _commit(root, cell, payload, config.artifacts)
+                except InvalidRunError as e:
+                    status, payload, details = "error", str(e), ""
+            if status == "ok":
+                report.completed.append(name)
+                record = payload["record"]
+                final = record["final"]
+                # a resumed run: this sweep's share of it, then the wall time its record counts (work
+                # lost after the last checkpoint of an interrupted sweep is in neither)
+                whole = f" ({duration(record['wall_time_s'])} recorded in all, resumed)" \
+                    if record.get("resumes") and "wall_time_s" in record else ""
+                say(f"done   {name}: success {final['success_rate']:.2f}"
+                    f"{' (acceptable)' if final['acceptable'] else ''}, {duration(seconds)}{whole}")
+                if config.publish_to:
+                    _publish_now(root, config.publish_to, say)
+                return "ok"
+            if status == "died" and backend.retries_dead_workers and attempts[name] <= config.retries:
+                say(f"retry  {name}: {details}")
+                pending.appendleft(cell)
+                return "retry"
+            message = payload if status == "error" else details
+            _record_failure(root, cell, message, details, attempts[name])
+            report.failed[name] = message
+            say(f"FAILED {name}: {message}")
+            return "failed"
+
+        drive(backend, pending, launch, land, bar)
     report.wall_time_s = round(time.time() - start, 2)
     return report

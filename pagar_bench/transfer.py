@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable
 
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.files import directory_lock, write_json_atomic
@@ -143,7 +144,7 @@ def transfer_pass(results: str | Path, *, task: str | None = None, of_task: str 
     one measurement; tests replace it."""
     from tqdm import tqdm
 
-    from pagar_bench.sweep import LocalBackend, cores, duration, eta_seconds
+    from pagar_bench.sweep import LocalBackend, Say, cores, drive, duration
 
     start = time.time()
     runs = runs_folder(results)
@@ -151,15 +152,7 @@ def transfer_pass(results: str | Path, *, task: str | None = None, of_task: str 
     target = spec(task).id if task else None
     source = spec(of_task).id if of_task else None
     report = TransferReport()
-    bar = None
-
-    def say(message: str) -> None:
-        if log is not None:
-            log(message)
-        elif bar is not None:
-            bar.write(message)
-        else:
-            print(message, flush=True)
+    say = Say(log)
 
     busy = f"another transfer pass is measuring the runs of {runs}; wait for it to end"
     with directory_lock(runs, busy=busy):
@@ -185,49 +178,33 @@ def transfer_pass(results: str | Path, *, task: str | None = None, of_task: str 
             report.wall_time_s = round(time.time() - start, 2)
             return report
         backend = LocalBackend(max(1, min(workers or cores(), len(todo))))
-        pending = list(reversed(todo))
-        by_name = {name: (path, record) for name, record, path, _ in todo}
-        started: dict[str, float] = {}
-        durations: list[float] = []
-        bar = tqdm(total=len(todo), unit="run", desc="transfer", disable=not progress, dynamic_ncols=True,
-                   file=sys.stderr, bar_format="{desc} |{bar}| {n}/{total} measured{postfix}")
-        try:
-            while pending or started:
-                while pending and backend.capacity() > 0:
-                    name, record, path, reward = pending.pop()
-                    backend.submit(name, job, (record, str(reward), target or record["task"], frames, episodes))
-                    started[name] = time.time()
-                finished = 0
-                for name, status, payload, details in backend.wait(timeout=1.0):
-                    began = started.pop(name)
-                    path, record = by_name[name]
-                    if status == "ok":
-                        try:
-                            with _writer(board):
-                                added = add_entry(path, payload)
-                        except (PagarBenchError, TypeError, KeyError) as e:  # a bad entry from the job
-                            status, payload = "error", f"{type(e).__name__}: {e}"
-                    if status == "ok":
-                        durations.append(time.time() - began)
-                        report.measured.append(name)
-                        said = "" if added else " (an entry was there by then; kept)"
-                        say(f"done   {name} on {payload['task']}: fresh {payload['algo']} success "
-                            f"{payload['success_rate']:.2f}, {duration(durations[-1])}{said}")
-                    else:
-                        message = payload if status == "error" else details
-                        report.failed[name] = message
-                        say(f"FAILED {name}: {message}")
-                    finished += 1
-                eta = eta_seconds(durations, [time.time() - t for t in started.values()], len(pending),
-                                  backend.workers)
-                failed = f", {len(report.failed)} failed" if report.failed else ""
-                bar.set_postfix_str(f"{len(started)} running, {len(pending)} left{failed}, "
-                                    f"ETA {'?' if eta is None else duration(eta)}", refresh=not finished)
-                if finished:
-                    bar.update(finished)
-        finally:
-            backend.shutdown()
-            bar.close()
+        by_name = {name: (record, path, reward) for name, record, path, reward in todo}
+        say.bar = bar = tqdm(total=len(todo), unit="run", desc="transfer", disable=not progress, dynamic_ncols=True,
+                             file=sys.stderr, bar_format="{desc} |{bar}| {n}/{total} measured{postfix}")
+
+        def launch(name: str) -> str:
+            record, _, reward = by_name[name]
+            backend.submit(name, job, (record, str(reward), target or record["task"], frames, episodes))
+            return name
+
+        def land(name: str, status: str, payload: Any, details: str, seconds: float) -> str:
+            if status == "ok":
+                try:
+                    with _writer(board):
+                        added = add_entry(by_name[name][1], payload)
+                except (PagarBenchError, TypeError, KeyError) as e:  # a bad entry from the job
+                    status, payload = "error", f"{type(e).__name__}: {e}"
+            if status != "ok":
+                report.failed[name] = payload if status == "error" else details
+                say(f"FAILED {name}: {report.failed[name]}")
+                return "failed"
+            report.measured.append(name)
+            said = "" if added else " (an entry was there by then; kept)"
+            say(f"done   {name} on {payload['task']}: fresh {payload['algo']} success "
+                f"{payload['success_rate']:.2f}, {duration(seconds)}{said}")
+            return "ok"
+
+        drive(backend, deque(name for name, *_ in todo), launch, land, bar)
     report.wall_time_s = round(time.time() - start, 2)
     return report
 
@@ -238,7 +215,3 @@ def _writer(board: Path | None) -> Any:
 
     return output_lock(board) if board is not None else contextlib.nullcontext()
 
-
-def entries_of(records: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The board entries (:func:`on_board`) of ``records``, those that have one."""
-    return [e for r in records if (e := on_board(r)) is not None]
