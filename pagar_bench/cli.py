@@ -268,7 +268,7 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         print(f"pagar-bench: {len(report.failed)} measurement(s) failed; running the same command again retries them",
               file=sys.stderr)
         return 1
-    if report.measured and (Path(args.results) / "leaderboard.json").is_file():
+    if report.measured and any((Path(args.results) / up / "leaderboard.json").is_file() for up in (".", "..")):
         print(f"regenerate the leaderboards with: {PUBLISH_COMMAND}")
     return 0
 

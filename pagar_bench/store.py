@@ -367,7 +367,7 @@ def is_published(results: str | os.PathLike, out: str | os.PathLike) -> bool:
     for r, path in found:
         target = published_path(target_runs, r)
         published = _read_record(target)
-        if merge_transfer(published, r)[0] != published:
+        if published is None or merge_transfer(published, r)[0] != published:
             return False
         if reward_path(path) is not None and not target.with_suffix(REWARD_SUFFIX).is_dir():
             return False

@@ -105,3 +105,25 @@ def test_retrain_can_read_a_discriminator_as_a_cost(tmp_path):
     assert bool((r <= 0).all())
     with pytest.raises(PagarBenchError, match="unknown transform"):
         retrain(tmp_path / "reward", "PAGAR/DoorKey-5x5-v0", algo="a2c", frames=32, transform="exp(D)")
+
+
+def test_retrain_reads_as_trained_or_another_way_but_not_both(capsys):
+    from pagar_bench.cli import build_parser
+
+    args = build_parser().parse_args(["retrain", "--reward", "r", "--task", "DoorKey-5x5", "--as-trained"])
+    assert args.as_trained and args.transform is None
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["retrain", "--reward", "r", "--task", "DoorKey-5x5", "--as-trained",
+                                   "--transform", "log(1-D)"])
+    assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_transfer_on_a_folder_without_rewards_measures_nothing_and_says_so(tmp_path, capsys):
+    from pagar_bench.files import write_json_atomic
+    from synthetic_runs import make_record
+
+    write_json_atomic(tmp_path / "runs" / "DoorKey-5x5-v0__gail__10demos__seed0.json", make_record(), indent=1)
+    assert main(["transfer", str(tmp_path), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "0 run(s) to measure on each run's own task (0 done, 1 without a saved reward)" in out
+    assert "transfer: 0 run(s) measured this time, 0 measured before, 1 without a saved reward" in out

@@ -416,6 +416,7 @@ def _sweep_with_rewards(folder: Path, records) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_publish_puts_a_sweeps_saved_reward_beside_its_record_and_never_replaces_it(tmp_path):
     from pagar_bench.reward import LearnedReward
     from pagar_bench.store import file_by_suite, is_published
@@ -446,6 +447,10 @@ def test_publish_puts_a_sweeps_saved_reward_beside_its_record_and_never_replaces
     with pytest.raises(Exception, match=f"{cell}.reward already holds a different reward of cell {cell}"):
         publish(other, out, reps=REPS)
     assert _digest(out) == first
+    # a publish stopped between a record and its reward: not published yet, so a sweep publishes again
+    shutil.move(beside, tmp_path / "aside")
+    assert not is_published(sweep, out)
+    shutil.move(tmp_path / "aside", beside)
     # filed by suite: a record moved from the flat layout takes its reward along
     flat = tmp_path / "flat"
     (flat / "runs").mkdir(parents=True)
@@ -497,6 +502,7 @@ def test_submit_publishes_the_reward_beside_a_one_run_submission(tmp_path, capsy
         submit(both, out, reward=tmp_path / "mine.reward")
 
 
+@pytest.mark.slow
 def test_publish_takes_newer_transfer_measurements_of_a_published_run_and_never_replaces_one(tmp_path):
     from synthetic_runs import with_transfer
 

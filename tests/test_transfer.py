@@ -20,7 +20,7 @@ from pagar_bench.cli import main
 from pagar_bench.errors import PagarBenchError, UntrustedFileError
 from pagar_bench.files import directory_lock, write_json_atomic
 from pagar_bench.records import TRANSFER_PROTOCOL, InvalidRunError, load_run, record_cell_name, validate_run
-from pagar_bench.reward import LearnedReward, make_reward
+from pagar_bench.reward import make_reward
 from pagar_bench.transfer import default_algo, entry_for, measure, on_board, transfer_pass
 from synthetic_runs import fake_transfer_job, make_record, with_transfer
 from tiny import PPO_TINY
@@ -42,6 +42,7 @@ def trained(tmp_path_factory):
     return record, root / "run" / "reward"
 
 
+@pytest.mark.slow
 def test_a_fresh_ppo_trains_on_the_runs_reward_alone_and_its_result_joins_the_record(trained):
     record, reward = trained
     entry = measure(record, reward, frames=256, episodes=5)
@@ -57,6 +58,7 @@ def test_a_fresh_ppo_trains_on_the_runs_reward_alone_and_its_result_joins_the_re
     assert measure(record, reward, episodes=2)["budget"] == record["protagonist_frames"]
 
 
+@pytest.mark.slow
 def test_the_reward_is_read_as_its_card_recommends_and_can_go_to_another_task(trained, tmp_path):
     record, reward = trained
     shutil.copytree(reward, tmp_path / "reward")
@@ -68,8 +70,11 @@ def test_the_reward_is_read_as_its_card_recommends_and_can_go_to_another_task(tr
     assert [e["task"] for e in both["transfer"]] == ["PAGAR/DoorKey-6x6-v0", TASK]
 
 
-def test_a_reward_that_is_not_the_runs_is_refused_before_anything_trains(trained, tmp_path):
-    record, reward = trained
+def test_a_reward_that_is_not_the_runs_is_refused_before_anything_trains(tmp_path):
+    record = make_record(TASK, "gail")
+    env = gym.make(TASK)
+    reward = make_reward("state-action", env.observation_space, env.action_space, algorithm="gail",
+                         task=TASK).save(tmp_path / "reward")
     shutil.copytree(reward, tmp_path / "other")
     card = json.loads((tmp_path / "other" / "config.json").read_text())
     (tmp_path / "other" / "config.json").write_text(json.dumps({**card, "algorithm": "vail"}))
