@@ -29,7 +29,7 @@ from pathlib import Path
 import pytest
 
 from pagar_bench import training
-from pagar_bench.algorithms import ALGORITHMS
+from pagar_bench.algorithms import ALGORITHMS, learner_class
 from digests import learner_digest
 from script_modules import load_script
 from tiny import tiny
@@ -181,6 +181,10 @@ def test_a_run_gives_the_record_the_code_gave_before_it_was_restructured(algo, t
     learner = record.pop("_learner")
     ours = {k: v for k, v in record.items() if k not in equivalence.MACHINE_FIELDS}
     ours["curve"] = [{k: v for k, v in p.items() if k != "wall_time_s"} for p in record["curve"]]
+    # settings added since, at the value the golden runs had (the learner config's ADDED_FIELDS)
+    added = getattr(learner_class(algo).Config, "ADDED_FIELDS", {})
+    ours["learner_config"] = {k: v for k, v in ours["learner_config"].items()
+                              if k in golden["record"]["learner_config"] or added.get(k, object()) != v}
     assert json.loads(json.dumps(ours)) == golden["record"]
     from pagar_bench.algorithms.persistence import weights_digest
 
