@@ -9,9 +9,13 @@ and the policy read from Q is the bottleneck.
 
     python benchmarks/iq_learn_diagnosis.py                                     # DoorKey-6x6, seeds 100-101
     python benchmarks/iq_learn_diagnosis.py --demos 10 --seeds 100 --set alpha=0.1 --name alpha0.1
+    python benchmarks/iq_learn_diagnosis.py --summary                           # the table of every run so far
 
 Seeds 100 and up: the leaderboard never uses them. Each run is its own process (one torch
-thread); ``--jobs 2`` runs two at a time. Writes ``benchmarks/results/iq_learn_diagnosis/<name>.json``.
+thread); ``--jobs 2`` runs two at a time; a run that finished is not run again. Each run's row
+lands in its folder (``row.json``) as it finishes; ``--summary`` tabulates every row there is,
+by setting (mean over seeds of the final success, the best checkpoint and the curve's mean),
+into ``benchmarks/results/iq_learn_diagnosis/summary.json``.
 """
 
 from __future__ import annotations
@@ -59,11 +63,32 @@ def one(task: str, demos: int, seed: int, frames: int, retrain_frames: int, over
     fresh = retrain(folder / "reward", task, algo="ppo", frames=retrain_frames, seed=seed, eval_episodes=100,
                     out=folder / "retrain")
     fresh.pop("_model", None)
-    return {"task": task, "demos": demos, "seed": seed, "frames": record["frames"], "overrides": overrides,
+    row = {"task": task, "demos": demos, "seed": seed, "frames": record["frames"], "overrides": overrides,
             "iq_learn_success": record["final"]["success_rate"], "iq_learn_greedy_success": greedy,
             "iq_learn_curve": [(p["frames"], p["success_rate"]) for p in record["curve"]],
             "fresh_ppo_frames": fresh["frames"], "fresh_ppo_success": fresh["final"]["success_rate"],
-            "train_s": round(trained, 1)}
+            "name": name, "train_s": round(trained, 1)}
+    from pagar_bench.files import write_json_atomic
+
+    write_json_atomic(folder / "row.json", row)
+    return row
+
+
+def summary() -> list[dict]:
+    """Every finished run's row, grouped by setting name and demonstrations."""
+    rows = [json.loads(p.read_text()) for p in sorted((OUT / "runs").glob("*/row.json"))]
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["name"], r["task"], r["demos"]), []).append(r)
+    out = []
+    for (name, task, demos), rs in sorted(groups.items()):
+        curves = [[s for _, s in r["iq_learn_curve"][1:]] for r in rs]
+        out.append({"name": name, "task": task, "demos": demos, "seeds": [r["seed"] for r in rs],
+                    "overrides": rs[0]["overrides"],
+                    "final": [r["iq_learn_success"] for r in rs], "best": [max(c) for c in curves],
+                    "curve_mean": [round(sum(c) / len(c), 3) for c in curves],
+                    "fresh_ppo": [r["fresh_ppo_success"] for r in rs]})
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,7 +101,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     parser.add_argument("--name", default="default")
     parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--summary", action="store_true", help="tabulate the finished runs and stop")
     args = parser.parse_args(argv)
+    sys.path.insert(0, str(ROOT))
+    from pagar_bench.files import write_json_atomic
+
+    if args.summary:
+        table = summary()
+        print(f"{'setting':<22} {'demos':>5} {'seeds':<10} {'final (mean)':>12} {'best (mean)':>11} "
+              f"{'curve mean':>10} {'fresh PPO':>9}")
+        for t in table:
+            mean = lambda xs: sum(xs) / len(xs)  # noqa: E731
+            print(f"{t['name']:<22} {t['demos']:>5} {','.join(map(str, t['seeds'])):<10} {mean(t['final']):>12.2f} "
+                  f"{mean(t['best']):>11.2f} {mean(t['curve_mean']):>10.2f} {mean(t['fresh_ppo']):>9.2f}")
+        write_json_atomic(OUT / "summary.json", {"benchmark": "iq_learn_diagnosis", "rows": table})
+        return 0
     overrides = {k: _parse_value(v) for k, v in (s.split("=", 1) for s in args.set)}
     jobs = [(args.task, d, s, args.frames, args.retrain_frames, overrides, args.name)
             for d in args.demos for s in args.seeds]
@@ -87,8 +126,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['demos']:>5} {r['seed']:>5} {r['iq_learn_success']:>18.2f} "
               f"{r['iq_learn_greedy_success'] if r['iq_learn_greedy_success'] is not None else float('nan'):>17.2f} "
               f"{r['fresh_ppo_success']:>10.2f}")
-    sys.path.insert(0, str(ROOT))
-    from pagar_bench.files import write_json_atomic
     from pagar_bench.provenance import git_commit, versions
 
     out = OUT / f"{args.name}.json"
