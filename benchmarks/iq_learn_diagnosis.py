@@ -15,7 +15,8 @@ Seeds 100 and up: the leaderboard never uses them. Each run is its own process (
 thread); ``--jobs 2`` runs two at a time; a run that finished is not run again. Each run's row
 lands in its folder (``row.json``) as it finishes; ``--summary`` tabulates every row there is,
 by setting (mean over seeds of the final success, the best checkpoint and the curve's mean),
-into ``benchmarks/results/iq_learn_diagnosis/summary.json``.
+into ``benchmarks/results/iq_learn_diagnosis/summary.json`` and plots their curves
+(``curves.png``).
 """
 
 from __future__ import annotations
@@ -81,14 +82,42 @@ def summary() -> list[dict]:
     for r in rows:
         groups.setdefault((r["name"], r["task"], r["demos"]), []).append(r)
     out = []
-    for (name, task, demos), rs in sorted(groups.items()):
+    # by task, more demonstrations first, the defaults first
+    for (name, task, demos), rs in sorted(groups.items(), key=lambda g: (g[0][1], -g[0][2], g[0][0] != "default", g[0][0])):
         curves = [[s for _, s in r["iq_learn_curve"][1:]] for r in rs]
         out.append({"name": name, "task": task, "demos": demos, "seeds": [r["seed"] for r in rs],
                     "overrides": rs[0]["overrides"],
                     "final": [r["iq_learn_success"] for r in rs], "best": [max(c) for c in curves],
                     "curve_mean": [round(sum(c) / len(c), 3) for c in curves],
-                    "fresh_ppo": [r["fresh_ppo_success"] for r in rs]})
+                    "fresh_ppo": [r["fresh_ppo_success"] for r in rs],
+                    "curve_frames": [f for f, _ in rs[0]["iq_learn_curve"]],
+                    "curve": [round(sum(r["iq_learn_curve"][i][1] for r in rs) / len(rs), 3)
+                              for i in range(min(len(r["iq_learn_curve"]) for r in rs))]})
     return out
+
+
+def plot(table: list[dict], path: Path) -> None:
+    """Held-out success against frames, one panel per task and demonstrations, one line per
+    setting (the mean over its seeds)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = sorted({(t["task"], t["demos"]) for t in table})
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
+    for ax, (task, demos) in zip(axes[0], panels):
+        for t in (t for t in table if (t["task"], t["demos"]) == (task, demos)):
+            frames = t["curve_frames"][:len(t["curve"])]
+            ax.plot([f / 1e3 for f in frames], t["curve"], marker=".",
+                    label=f"{t['name']} ({len(t['seeds'])} seed{'s' if len(t['seeds']) > 1 else ''})")
+        ax.set(title=f"{task.split('/')[-1]}, {demos} demo{'s' if demos > 1 else ''}", xlabel="env frames (k)",
+               ylabel="held-out success (mean over seeds)", ylim=(-0.02, 1.02))
+        ax.axhline(0.9, color="grey", lw=0.8, ls="--")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{t['name']:<22} {t['demos']:>5} {','.join(map(str, t['seeds'])):<10} {mean(t['final']):>12.2f} "
                   f"{mean(t['best']):>11.2f} {mean(t['curve_mean']):>10.2f} {mean(t['fresh_ppo']):>9.2f}")
         write_json_atomic(OUT / "summary.json", {"benchmark": "iq_learn_diagnosis", "rows": table})
+        plot(table, OUT / "curves.png")
+        print(f"wrote {OUT / 'summary.json'} and {OUT / 'curves.png'}")
         return 0
     overrides = {k: _parse_value(v) for k, v in (s.split("=", 1) for s in args.set)}
     jobs = [(args.task, d, s, args.frames, args.retrain_frames, overrides, args.name)

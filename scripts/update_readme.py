@@ -42,6 +42,7 @@ PAGES = {
     "view": "docs/performance.md",
     "throughput": "docs/performance.md",
     "leaderboard": "docs/benchmarking.md",
+    "iq_learn_diagnosis": "docs/algorithms/iq_learn.md",
 }
 MARKER = re.compile(r"^<!-- table:([\w-]+) -->$", re.M)  # a block opens on a line of its own
 
@@ -287,6 +288,33 @@ def table_transfer() -> str:
     return "\n\n".join(out)
 
 
+def table_iq_learn_diagnosis(page: str) -> str:
+    """IQ-Learn's settings tried on the tuning seeds: its own success and a fresh PPO's on its reward."""
+    t = _load("iq_learn_diagnosis/summary.json")
+    if not t or not t["rows"]:
+        return "_not measured yet: run `python benchmarks/iq_learn_diagnosis.py`, then `--summary`_"
+
+    def mean(xs: list[float]) -> str:
+        return f"{sum(xs) / len(xs):.2f}"
+
+    def each(xs: list[float]) -> str:
+        return " / ".join(f"{x:.2f}" for x in xs)
+
+    rows = ["| task | demos | setting | seeds | final (100 ep) per seed | final mean | best checkpoint (mean) "
+            "| mean of the curve | fresh PPO on its reward |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in t["rows"]:
+        setting = ", ".join(f"`{k}={json.dumps(v)}`" for k, v in r["overrides"].items()) or "defaults"
+        rows.append(f"| {r['task'].split('/')[-1]} | {r['demos']} | {setting} | {', '.join(map(str, r['seeds']))} | "
+                    f"{each(r['final'])} | {mean(r['final'])} | {mean(r['best'])} | {mean(r['curve_mean'])} | "
+                    f"{each(r['fresh_ppo'])} |")
+    curves = link(page, "benchmarks/results/iq_learn_diagnosis/curves.png")
+    return ("\n".join(rows) + "\n\nIQ-Learn trained 600k frames (the leaderboard's DoorKey-6x6 budget) on seeds 100 and up, "
+            "which the leaderboard never uses; held-out success of its sampled policy, 30 episodes a checkpoint "
+            "every 50k frames and 100 at the end; then a fresh SB3 PPO trained 300k frames on the exported reward "
+            f"alone, 100 held-out episodes. The curves: [{curves.rsplit('/', 1)[-1]}]({curves}). Produced by "
+            "`python benchmarks/iq_learn_diagnosis.py [--set ...] --name NAME`, tabulated by `--summary`.")
+
+
 def table_ablation(name: str) -> str:
     t = _load(f"ablation/{name}.json")
     if not t or not t["rows"]:
@@ -329,6 +357,7 @@ TABLES = {
     "leaderboard": table_leaderboard,
     "throughput": lambda page: table_throughput(),
     "transfer": lambda page: table_transfer(),
+    "iq_learn_diagnosis": table_iq_learn_diagnosis,
     "ablation_pagar": lambda page: table_ablation("pagar-gail-doorkey6-1demo"),
     "ablation_pagar_vail": lambda page: table_ablation("pagar-vail-doorkey6-1demo"),
 }
