@@ -210,7 +210,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         demo_quality=args.demo_quality, demo_task=args.demo_task,
         overrides=_typed_overrides(args.set or [], algos or (suite(args.suite).algos if args.suite else [])),
         backend=args.backend, workers=args.workers, ray_address=args.ray_address, artifacts=not args.no_artifacts,
-        publish_to=args.publish_to)
+        publish_to=args.publish_to, transfer=args.transfer)
     if args.dry_run:
 
         todo, done, damaged = plan(args.results, grid(config), move=False)
@@ -259,7 +259,7 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         report = transfer_pass(args.results, task=args.task, of_task=args.of_task, workers=args.workers,
                                frames=args.frames, episodes=args.episodes, progress=not args.no_progress)
     except KeyboardInterrupt:
-        print(f"\npagar-bench: transfer interrupted; the measurements that landed are in their records, "
+        print("\npagar-bench: transfer interrupted; the measurements that landed are in their records, "
               "the same command carries on", file=sys.stderr)
         return 130
     print(f"transfer: {len(report.measured)} run(s) measured this time, {len(report.already)} measured before, "
@@ -411,6 +411,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-artifacts", action="store_true", help="keep only the run records, not learner/ and reward/")
     p.add_argument("--publish-to", metavar="LEADERBOARDS",
                    help="publish the finished runs into this leaderboards folder after each one lands")
+    p.add_argument("--transfer", action="store_true",
+                   help="after each run, train a fresh agent on its saved reward alone for the run's protagonist "
+                        "frames and add the result to its record (the transfer metric; `pagar-bench transfer` "
+                        "measures runs that lack it)")
     p.add_argument("--dry-run", action="store_true", help="list the cells still to run, run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)

@@ -74,6 +74,7 @@ class SweepConfig:
     artifacts: bool = True
     retries: int = 1
     publish_to: str | None = None  # a leaderboards folder to publish into after each finished run
+    transfer: bool = False  # each run's record also carries the transfer metric (pagar_bench.transfer.measure)
 
 
 # ---------------------------------------------------------------------------------- the grid

@@ -163,11 +163,17 @@ _GITIGNORE = "# written by pagar-bench sweep: runs/*.json are the results; the r
 
 # ---------------------------------------------------------------------------------- the job
 
-def _train_in(config: Any, workdir: Path, artifacts: bool) -> dict[str, Any]:
+def _train_in(config: Any, workdir: Path, artifacts: bool, transfer: bool = False) -> dict[str, Any]:
     from pagar_bench.training import train
 
     record = train(config, workdir, tensorboard=False, resume=True)  # a fresh folder: a fresh run
     record.pop("_learner", None)
+    if transfer:  # the transfer metric, before the record lands: the record is the commit point
+        from pagar_bench.transfer import entry_for, measure
+
+        if entry_for(record) is None:
+            record = validate_run({**record, "transfer": [*record.get("transfer", []), measure(record, workdir / "reward")]},
+                                  what=f"the record of {record_cell_name(record)} with its transfer measurement")
     files = {}
     if artifacts:
         files = {str(p.relative_to(workdir)): p.read_bytes()
@@ -175,30 +181,33 @@ def _train_in(config: Any, workdir: Path, artifacts: bool) -> dict[str, Any]:
     return {"record": record, "files": files}
 
 
-def run_cell(run: dict[str, Any], artifacts: bool = True, workdir: str | None = None) -> dict[str, Any]:
+def run_cell(run: dict[str, Any], artifacts: bool = True, workdir: str | None = None,
+             transfer: bool = False) -> dict[str, Any]:
     """Execute one run (a :class:`RunConfig` as a dict); return its record and, with
     ``artifacts``, the files of its ``learner/`` and ``reward/`` as bytes.
 
     With ``workdir`` the run trains there and resumes from a checkpoint a killed attempt
     left (a checkpoint that cannot be resumed is discarded); without, in a temporary
-    folder. The record and artifacts are returned, not kept: they are the caller's to write.
+    folder. With ``transfer`` a fresh agent then trains on the run's saved reward
+    (:func:`pagar_bench.transfer.measure`) and the record carries the result. The record and
+    artifacts are returned, not kept: they are the caller's to write.
     """
     from pagar_bench.training import RunConfig
 
     config = RunConfig(**run)
     if workdir is None:
         with tempfile.TemporaryDirectory(prefix="pagar-bench-run-") as tmp:
-            return _train_in(config, Path(tmp), artifacts)
+            return _train_in(config, Path(tmp), artifacts, transfer)
     folder = Path(workdir)
     if folder.is_dir() and any(folder.iterdir()):
         try:
-            return _train_in(config, folder, artifacts)
+            return _train_in(config, folder, artifacts, transfer)
         except DivergedError:
             raise
         except PagarBenchError:
             shutil.rmtree(folder)  # not resumable: start over
     folder.mkdir(parents=True, exist_ok=True)
-    return _train_in(config, folder, artifacts)
+    return _train_in(config, folder, artifacts, transfer)
 
 
 def _commit(root: Path, cell: Cell, result: dict[str, Any], keep_artifacts: bool) -> None:
@@ -518,7 +527,10 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
         def launch(cell: Cell) -> str:
             attempts[cell.name] = attempts.get(cell.name, 0) + 1
             args: tuple = (dataclasses.asdict(cell.run), config.artifacts)
-            if shared_disk and job is run_cell:
+            workdir_given = shared_disk and job is run_cell
+            if config.transfer and not workdir_given:
+                args += (None, True)
+            if workdir_given:
                 workdir = root / "partial" / cell.name
                 stale = _stale_checkpoint(workdir, cell.run)
                 if stale:
@@ -528,7 +540,7 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
                     shutil.rmtree(workdir, ignore_errors=True)
                 if (workdir / "checkpoint").is_dir():
                     say(f"resume {cell.name} from its last checkpoint")
-                args += (str(workdir.resolve()),)
+                args += (str(workdir.resolve()),) + ((True,) if config.transfer else ())
             backend.submit(cell.name, job, args)
             return cell.name
 

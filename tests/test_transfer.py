@@ -3,6 +3,7 @@ the entry it adds to the run's record, and the resumable pass over a folder of r
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -21,7 +22,7 @@ from pagar_bench.errors import PagarBenchError, UntrustedFileError
 from pagar_bench.files import directory_lock, write_json_atomic
 from pagar_bench.records import TRANSFER_PROTOCOL, InvalidRunError, load_run, record_cell_name, validate_run
 from pagar_bench.reward import make_reward
-from pagar_bench.transfer import default_algo, entry_for, measure, on_board, transfer_pass
+from pagar_bench.transfer import TRANSFER_EPISODES, default_algo, entry_for, measure, on_board, transfer_pass
 from synthetic_runs import fake_transfer_job, make_record, with_transfer
 from tiny import PPO_TINY
 
@@ -243,3 +244,28 @@ def test_a_pass_killed_midway_loses_only_the_measurements_in_flight(tmp_path, mo
     assert len(report.already) == len(measured) and len(report.measured) == 4 - len(measured)
     assert all("transfer" in load_run(p) for p in paths)
     assert len(list(calls.iterdir())) - first == 4 - len(measured)  # nothing measured twice but the one in flight
+
+
+@pytest.mark.slow
+def test_a_sweep_with_transfer_lands_each_record_with_its_measurement(tmp_path, monkeypatch):
+    """``sweep --transfer``: the cell trains, a fresh agent trains on its saved reward for the
+    run's protagonist frames, and the record lands with the entry (one commit point)."""
+    from pagar_bench.protocol import SweepConfig
+    from pagar_bench.sweep import run_cell, sweep
+
+    monkeypatch.setenv("PAGAR_BENCH_CACHE", str(tmp_path / "cache"))
+    run = training.RunConfig(algo="gail", task=TASK, demos=2, frames=128, eval_every=64, eval_episodes=2,
+                             final_eval_episodes=2, overrides=dict(PPO_TINY))
+    result = run_cell(dataclasses.asdict(run), True, str(tmp_path / "work"), transfer=True)
+    entry = entry_for(result["record"])
+    assert entry is not None and entry["budget"] == result["record"]["protagonist_frames"]
+    assert entry["episodes"] == TRANSFER_EPISODES and on_board(result["record"]) == entry
+    assert "reward/config.json" in result["files"]  # the reward it was measured on travels with it
+    # the sweep hands the flag to its job (after the workdir), and the record lands with its entry
+    config = SweepConfig(results=str(tmp_path / "out"), tasks=[TASK], algos=["gail"], demos=[2], seeds=[0],
+                         frames=128, checkpoints=2, eval_episodes=2, final_eval_episodes=2,
+                         overrides=dict(PPO_TINY), workers=1, transfer=True)
+    report = sweep(config, progress=False, log=lambda m: None)
+    assert report.completed and not report.failed
+    landed = load_run(next((tmp_path / "out" / "runs").glob("*.json")))
+    assert on_board(landed) is not None and (tmp_path / "out" / "artifacts" / report.completed[0] / "reward").is_dir()
