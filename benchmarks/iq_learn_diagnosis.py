@@ -48,6 +48,8 @@ def one(task: str, demos: int, seed: int, frames: int, retrain_frames: int, over
     from pagar_bench.tasks.suites import suite
 
     grid = suite("minigrid")
+    frames = frames or grid.tasks[task]
+    retrain_frames = retrain_frames or frames // 2
     run = training.RunConfig(algo="iq-learn", task=task, demos=demos, frames=frames, seed=seed,
                              eval_every=grid.eval_every(frames), eval_episodes=grid.eval_episodes,
                              final_eval_episodes=100, overrides=overrides)
@@ -125,8 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--task", default="PAGAR/DoorKey-6x6-v0")
     parser.add_argument("--demos", type=int, nargs="+", default=[10, 1])
     parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101])
-    parser.add_argument("--frames", type=int, default=600_000, help="IQ-Learn's frames (the leaderboard's budget)")
-    parser.add_argument("--retrain-frames", type=int, default=300_000, help="the fresh PPO's frames")
+    parser.add_argument("--frames", type=int, help="IQ-Learn's frames (default: the minigrid board's budget for the task)")
+    parser.add_argument("--retrain-frames", type=int,
+                        help="the fresh PPO's frames (default: half the task's budget, 300k on DoorKey-6x6)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     parser.add_argument("--name", default="default")
     parser.add_argument("--jobs", type=int, default=1)
