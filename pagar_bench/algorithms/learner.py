@@ -58,6 +58,71 @@ def adam(params, lr: float, **kwargs: Any) -> torch.optim.Adam:
     return torch.optim.Adam(params, lr=lr, fused=True, **kwargs)
 
 
+def finite_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, key: str,
+                warn: Callable[[str], None] | None = None) -> bool:
+    """``zero_grad``, ``backward``, ``step``, unless the loss or a gradient is NaN/inf (or the
+    gradient so large its norm overflows float32, a step that would wreck the weights
+    anyway): then the step is skipped (weights untouched) and ``warn`` is called with
+    ``key`` and the fault (``{key}_nonfinite_loss``, ``{key}_nonfinite_grad``)."""
+    optimizer.zero_grad()
+    if not math.isfinite(float(loss)):
+        if warn is not None:
+            warn(f"{key}_nonfinite_loss")
+        return False
+    loss.backward()
+    return checked_step(optimizer, key, warn)
+
+
+def checked_step(optimizer: torch.optim.Optimizer, key: str, warn: Callable[[str], None] | None = None,
+                 step: Callable[[torch.optim.Optimizer], None] | None = None) -> bool:
+    """``optimizer.step()`` (or ``step(optimizer)``) on the gradients in place, unless one is NaN/inf
+    (or their norm overflows float32): then they are cleared, the weights left untouched and
+    ``warn`` called with ``{key}_nonfinite_grad``. (:func:`finite_step` after its backward pass;
+    SAC's update, which computes its gradients by hand, directly.)"""
+    grads = [p.grad for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
+    # one fused norm and one sync, not one per tensor (IQ-Learn and SAC step every env step)
+    total = torch.nn.utils.get_total_norm(grads) if hasattr(torch.nn.utils, "get_total_norm") and grads \
+        else torch.stack([g.norm() for g in grads]).sum() if grads else torch.zeros(())
+    if grads and not math.isfinite(float(total)):
+        optimizer.zero_grad()
+        if warn is not None:
+            warn(f"{key}_nonfinite_grad")
+        return False
+    if step is None:
+        optimizer.step()
+    else:
+        step(optimizer)
+    return True
+
+
+def adam_step(optimizer: torch.optim.Adam) -> None:
+    """``optimizer.step()`` for a fused Adam from :func:`adam` without the Python around its kernel
+    (about 0.3 ms a call on two busy cores; SAC steps every env step): the same kernel on the same
+    state, so the same update bit for bit. Anything else, and a first step (Adam makes its state
+    then), goes through ``optimizer.step()``."""
+    groups = optimizer.param_groups
+    if any(not g.get("fused") or g["amsgrad"] or g["maximize"] or g.get("decoupled_weight_decay")
+           or isinstance(g["lr"], torch.Tensor) for g in groups):
+        optimizer.step()
+        return
+    todo = []
+    for group in groups:
+        params = [p for p in group["params"] if p.grad is not None]
+        states = [optimizer.state.get(p) for p in params]
+        if not all(states):
+            optimizer.step()
+            return
+        todo.append((group, params, states))
+    for group, params, states in todo:
+        steps = [s["step"] for s in states]
+        torch._foreach_add_(steps, 1)
+        beta1, beta2 = group["betas"]
+        torch._fused_adam_(params, [p.grad for p in params], [s["exp_avg"] for s in states],
+                           [s["exp_avg_sq"] for s in states], [], steps, amsgrad=False, lr=group["lr"], beta1=beta1,
+                           beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"], maximize=False,
+                           grad_scale=None, found_inf=None)
+
+
 CheckpointFn = Callable[["Learner"], None]
 
 
@@ -282,24 +347,8 @@ class Learner:
         self.warn("metrics_nonfinite", sum(isinstance(v, float) and not math.isfinite(v) for v in self.metrics.values()))
 
     def finite_step(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor, key: str) -> bool:
-        """``zero_grad``, ``backward``, ``step``, unless the loss or a gradient is NaN/inf (or the
-        gradient so large its norm overflows float32, a step that would wreck the weights
-        anyway): then the step is skipped (weights untouched) and counted under ``key``."""
-        optimizer.zero_grad()
-        if not bool(torch.isfinite(loss)):
-            self.warn(f"{key}_nonfinite_loss")
-            return False
-        loss.backward()
-        grads = [p.grad for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
-        # one fused norm and one sync, not one per tensor (IQ-Learn steps every env step)
-        total = torch.nn.utils.get_total_norm(grads) if hasattr(torch.nn.utils, "get_total_norm") and grads \
-            else torch.stack([g.norm() for g in grads]).sum() if grads else torch.zeros(())
-        if grads and not bool(torch.isfinite(total)):
-            optimizer.zero_grad()
-            self.warn(f"{key}_nonfinite_grad")
-            return False
-        optimizer.step()
-        return True
+        """:func:`finite_step` counting a skipped step in :attr:`warnings`."""
+        return finite_step(optimizer, loss, key, self.warn)
 
     # -- persistence -------------------------------------------------------------------
 

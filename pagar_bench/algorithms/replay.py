@@ -3,6 +3,8 @@
 :class:`OnlineCollector` steps ``n_envs`` envs with an ``act`` function and stores each
 transition (s, a, s', terminated) in an :class:`OnlineReplay`; s' of a finished episode is
 its final observation and ``terminated`` is true termination only (a time-out bootstraps).
+A replay made with ``rewards=True`` also keeps the env's reward of each transition (SAC on
+the env reward; a learner with a learned reward relabels the batches it samples instead).
 """
 
 from __future__ import annotations
@@ -18,37 +20,47 @@ from pagar_bench.algorithms.rollout import EpisodeStats
 
 
 class OnlineReplay:
-    """FIFO replay of the policy's own transitions (obs, action, next obs, terminated)."""
+    """FIFO replay of the policy's own transitions (obs, action, next obs, terminated and, with
+    ``rewards=True``, the env's reward)."""
 
-    def __init__(self, capacity: int, obs_space: spaces.Box, action_shape: tuple[int, ...], action_dtype):
+    def __init__(self, capacity: int, obs_space: spaces.Box, action_shape: tuple[int, ...], action_dtype,
+                 rewards: bool = False):
         obs_dtype = torch.uint8 if obs_space.dtype == np.uint8 else torch.float32
         self.obs = torch.zeros((capacity, *obs_space.shape), dtype=obs_dtype)
         self.next_obs = torch.zeros_like(self.obs)
         self.actions = torch.zeros((capacity, *action_shape), dtype=action_dtype)
         self.terminated = torch.zeros(capacity, dtype=torch.bool)
+        self.rewards = torch.zeros(capacity, dtype=torch.float32) if rewards else None
         self.capacity = capacity
         self.pos = 0
         self.size = 0
 
-    def add(self, obs: np.ndarray, actions: torch.Tensor, next_obs: np.ndarray, terminated: np.ndarray) -> None:
+    def _fields(self) -> tuple[str, ...]:
+        return ("obs", "next_obs", "actions", "terminated") + (("rewards",) if self.rewards is not None else ())
+
+    def add(self, obs: np.ndarray, actions: torch.Tensor, next_obs: np.ndarray, terminated: np.ndarray,
+            rewards: np.ndarray | None = None) -> None:
         n = len(obs)
-        idx = (self.pos + torch.arange(n)) % self.capacity
+        # a slice where the rows do not wrap around (the usual case: no index tensor per step)
+        idx = slice(self.pos, self.pos + n) if self.pos + n <= self.capacity else \
+            (self.pos + torch.arange(n)) % self.capacity
         self.obs[idx] = torch.as_tensor(obs).to(self.obs.dtype)
         self.next_obs[idx] = torch.as_tensor(next_obs).to(self.obs.dtype)
         self.actions[idx] = actions.to(self.actions.dtype).reshape(n, *self.actions.shape[1:])
         self.terminated[idx] = torch.as_tensor(terminated)
+        if self.rewards is not None:
+            self.rewards[idx] = torch.as_tensor(rewards, dtype=torch.float32)
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
     def sample(self, n: int, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """``n`` transitions drawn uniformly with replacement (``rewards`` too where kept)."""
         idx = torch.randint(self.size, (n,), generator=generator)
-        return {"obs": self.obs[idx], "actions": self.actions[idx], "next_obs": self.next_obs[idx],
-                "terminated": self.terminated[idx]}
+        return {name: getattr(self, name)[idx] for name in self._fields()}
 
     def tensors(self) -> dict[str, torch.Tensor]:
         """The filled part and where it writes next (what a checkpoint keeps)."""
-        return {"replay/obs": self.obs[:self.size], "replay/next_obs": self.next_obs[:self.size],
-                "replay/actions": self.actions[:self.size], "replay/terminated": self.terminated[:self.size],
+        return {**{f"replay/{name}": getattr(self, name)[:self.size] for name in self._fields()},
                 "replay/pos": torch.tensor(self.pos, dtype=torch.int64)}
 
     def load_tensors(self, tensors: dict[str, torch.Tensor]) -> None:
@@ -59,7 +71,10 @@ class OnlineReplay:
         pos = int(tensors["replay/pos"])
         if n > self.capacity or not 0 <= pos < self.capacity or (n < self.capacity and pos != n % self.capacity):
             raise ValueError(f"replay of {n} transitions at position {pos} does not fit a capacity of {self.capacity}")
-        for name in ("obs", "next_obs", "actions", "terminated"):
+        if set(tensors) != {f"replay/{name}" for name in self._fields()} | {"replay/pos"}:
+            raise ValueError(f"replay tensors {sorted(tensors)} are not this replay's "
+                             f"({', '.join(self._fields())} and pos)")
+        for name in self._fields():
             value, like = tensors[f"replay/{name}"], getattr(self, name)
             if value.dtype != like.dtype or tuple(value.shape) != (n, *like.shape[1:]):
                 raise ValueError(f"replay/{name} has shape {tuple(value.shape)} ({value.dtype}), "
@@ -99,6 +114,6 @@ class OnlineCollector:
                 self.stats.returns.append(float(self._ep_return[i]))
                 self.stats.successes.append(bool(info.get("is_success", False)))
                 self._ep_return[i] = 0.0
-        self.replay.add(self.obs, actions, next_obs, terminated)
+        self.replay.add(self.obs, actions, next_obs, terminated, rewards)
         self.obs = new_obs
         self.frames += n
