@@ -29,6 +29,7 @@ from torch import nn
 from pagar_bench.algorithms.learner import Learner, adam
 from pagar_bench.algorithms.replay import OnlineCollector, OnlineReplay
 from pagar_bench.algorithms.rollout import make_vec_env
+from pagar_bench.algorithms.sac import update_target
 from pagar_bench.algorithms.sb3_models import make_sac_model, make_soft_q_model
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.reward import ACTIVATIONS, LearnedReward, make_reward
@@ -273,12 +274,6 @@ def concat_batches(expert: dict[str, torch.Tensor], online: dict[str, torch.Tens
     is_expert = torch.cat([torch.zeros(online["obs"].shape[0], dtype=torch.bool),
                            torch.ones(expert["obs"].shape[0], dtype=torch.bool)])
     return batch, is_expert
-
-
-@torch.no_grad()
-def update_target(net: nn.Module, target: nn.Module, tau: float) -> None:
-    """theta' <- tau theta + (1 - tau) theta' (a hard copy when tau = 1)."""
-    torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), tau)
 
 
 # ---------------------------------------------------------------------------------------

@@ -1,25 +1,28 @@
-"""SB3 models that run our networks: what ``.policy`` is for a learner whose policy is a soft-Q.
+"""SB3 models that run our networks: what ``.policy`` is for a learner whose policy is not SB3's.
 
 IQ-Learn's policy is its Q-function's soft-greedy policy. So that a user gets an SB3 model
 back (``predict``, ``save``) as from every other learner, these build a ``DQN`` whose policy
 samples softmax(Q/alpha) on ``predict(deterministic=False)`` (SB3's DQN would act greedily
 there, its epsilon being 0 outside ``learn``) and acts greedily on ``deterministic=True``, and
-for Box actions a ``SAC`` model whose actor and single critic are ours. The modules are
-shared, never copied. Sampling uses torch's global RNG.
+for Box actions a ``SAC`` model whose actor and single critic are ours. A
+:class:`pagar_bench.algorithms.sac.SACAgent` gets a ``SAC`` model over its actor, twin critics
+and temperature. The modules are shared, never copied. Sampling uses torch's global RNG.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from stable_baselines3 import DQN, SAC
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
+from torch import nn
 
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.networks import MiniGridFeaturesExtractor, policy_kwargs_for
-from pagar_bench.reward import ACTIVATIONS, ContinuousSoftQReward, SoftQReward
+from pagar_bench.reward import ACTIVATIONS, ContinuousSoftQReward, SoftQReward, SquashedGaussianActor
 
 
 class SoftQNetwork(QNetwork):
@@ -79,17 +82,35 @@ def make_soft_q_model(venv, reward: SoftQReward, target: SoftQReward, alpha: flo
     return model
 
 
+def _sac_with_actor(venv, actor: SquashedGaussianActor, hidden: list[int], activation_fn: type[nn.Module],
+                    gamma: float, n_critics: int) -> SAC:
+    """An SB3 ``SAC`` of that layout whose actor runs ``actor``'s modules."""
+    kwargs = dict(net_arch={"pi": hidden, "qf": hidden}, activation_fn=activation_fn, n_critics=n_critics)
+    model = SAC("MlpPolicy", venv, buffer_size=1, learning_starts=0, gamma=gamma, policy_kwargs=kwargs,
+                device="cpu", verbose=0)
+    sb3_actor = model.policy.actor
+    sb3_actor.latent_pi, sb3_actor.mu, sb3_actor.log_std = actor.latent_pi, actor.mu, actor.log_std
+    return model
+
+
 def make_sac_model(venv, reward: ContinuousSoftQReward, target: ContinuousSoftQReward) -> SAC:
     """An SB3 ``SAC`` whose actor and (single) critic are the reward's modules."""
-    hidden = list(reward.hidden)
-    kwargs = dict(net_arch={"pi": hidden, "qf": hidden}, activation_fn=ACTIVATIONS[reward.activation], n_critics=1)
-    model = SAC("MlpPolicy", venv, buffer_size=1, learning_starts=0, gamma=reward.gamma, policy_kwargs=kwargs,
-                device="cpu", verbose=0)
-    actor = model.policy.actor
-    actor.latent_pi, actor.mu, actor.log_std = reward.actor.latent_pi, reward.actor.mu, reward.actor.log_std
+    model = _sac_with_actor(venv, reward.actor, list(reward.hidden), ACTIVATIONS[reward.activation], reward.gamma, 1)
     for critic, source in ((model.policy.critic, reward), (model.policy.critic_target, target)):
         critic.qf0 = source.q_net
         critic.q_networks[0] = source.q_net
+    return model
+
+
+def make_twin_sac_model(venv, actor: SquashedGaussianActor, critic, critic_target, temperature,
+                        hidden: Sequence[int], gamma: float) -> SAC:
+    """An SB3 ``SAC`` running a :class:`pagar_bench.algorithms.sac.SACAgent`'s modules: its actor,
+    its twin critics and their targets (SB3's layers are views of their stacked weights, see
+    ``TwinCritic.share_with``) and its temperature (SB3's ``log_ent_coef``)."""
+    model = _sac_with_actor(venv, actor, list(hidden), nn.ReLU, gamma, critic.n)
+    critic.share_with(model.policy.critic)
+    critic_target.share_with(model.policy.critic_target)
+    model.log_ent_coef = temperature.log_alpha
     return model
 
 
