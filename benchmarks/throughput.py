@@ -21,6 +21,12 @@ resident memory is its own and the two cores are not shared between measurements
 
     python benchmarks/throughput.py            # writes benchmarks/results/throughput.json
     python benchmarks/throughput.py --no-runs  # without the whole runs (minutes each)
+    python benchmarks/throughput.py --sac      # only SB3's SAC against ours (throughput_sac.json)
+
+``--sac``: training frames/s of SB3's SAC and of ours (:mod:`pagar_bench.algorithms.sac`) at
+the same settings (SB3's SAC defaults, one env, one gradient step per env step), each in its
+own process with one torch thread, measured in alternating turns after the random-action
+phase so that both see the same load; wall-clock and CPU-time rates and their ratios.
 """
 
 from __future__ import annotations
@@ -170,6 +176,120 @@ def whole_run(algo: str, task: str, suite: str) -> dict:
             "final_success": record["final"]["success_rate"], "peak_mb": _peak_mb()}
 
 
+def _sac_model(kind: str, task: str, learning_starts: int):
+    """``step(n)``, ``n`` more training frames of SB3's SAC or ours at the same settings (SB3's SAC defaults, one env,
+    rl-zoo's ``learning_starts``), after the random-action phase and a short warm-up of updates."""
+    import torch
+
+    import pagar_bench  # noqa: F401
+    from pagar_bench.algorithms.rollout import make_vec_env
+    from pagar_bench.algorithms.sac import SACAgent, SACConfig
+    from pagar_bench.tasks import spec
+
+    torch.set_num_threads(1)
+    t = spec(task)
+    # "ours" runs SACConfig's default precision, "ours:bfloat16" (or ":float32", ":auto") that one
+    config = SACConfig(learning_starts=learning_starts, **({"precision": kind.split(":")[1]} if ":" in kind else {}))
+    if kind == "sb3":
+        from stable_baselines3 import SAC
+
+        torch.manual_seed(0)
+        # SB3's SAC defaults (256x256 ReLU, batch 256, buffer 1M, lr 3e-4, tau 0.005, gamma 0.99,
+        # one gradient step per env step, ent_coef auto), on the same vec env as ours
+        model = SAC("MlpPolicy", make_vec_env(t, 1, 0), learning_rate=config.lr, buffer_size=config.buffer_size,
+                    learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
+                    gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.gradient_steps,
+                    policy_kwargs={"net_arch": list(config.hidden)}, device="cpu", verbose=0)
+        model.learn(learning_starts + 200)
+
+        def step(n: int) -> None:
+            model.learn(n, reset_num_timesteps=False)
+    else:
+        agent = SACAgent(t, config, 0)
+        while agent.frames < learning_starts + 200:
+            agent.round()
+
+        def step(n: int) -> None:
+            target = agent.frames + n
+            while agent.frames < target:
+                agent.round()
+    return step
+
+
+def _sac_worker(kind: str, task: str, learning_starts: int, conn) -> None:
+    """A measurement process: builds its SAC, then times the steps the parent asks for."""
+    step = _sac_model(kind, task, learning_starts)
+    conn.send("ready")
+    while (n := conn.recv()) is not None:
+        wall, cpu = time.perf_counter(), time.process_time()
+        step(n)
+        conn.send((n, time.perf_counter() - wall, time.process_time() - cpu))
+    conn.send(_peak_mb())
+
+
+def sac_side_by_side(task: str, steps: int, rounds: int, learning_starts: int,
+                     kinds: tuple[str, ...] = ("sb3", "ours")) -> dict[str, dict]:
+    """Frames/s of SB3's SAC and ours (one process each, one torch thread), measured in turns:
+    ``rounds`` rounds of ``steps / rounds`` frames each, one at a time, so that both see the same
+    load. Wall-clock and CPU-time rates; the ratio of ours to SB3's."""
+    import os
+
+    ctx = mp.get_context("spawn")
+    workers = {}
+    for kind in kinds:
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_sac_worker, args=(kind, task, learning_starts, child))
+        proc.start()
+        workers[kind] = (proc, parent)
+    load_before = os.getloadavg()[0]
+    totals = {kind: [0, 0.0, 0.0] for kind in kinds}
+    try:
+        for _, conn in workers.values():
+            assert conn.recv() == "ready"
+        for _ in range(rounds):
+            for kind, (_, conn) in workers.items():
+                conn.send(steps // rounds)
+                for i, x in enumerate(conn.recv()):
+                    totals[kind][i] += x
+        peaks = {}
+        for kind, (_, conn) in workers.items():
+            conn.send(None)
+            peaks[kind] = conn.recv()
+    finally:
+        for proc, _ in workers.values():
+            proc.join(timeout=60)
+            if proc.is_alive():
+                proc.terminate()
+    load = (load_before, os.getloadavg()[0])
+    rows = {kind: {"frames": n, "wall_s": wall, "cpu_s": cpu, "frames_per_s": n / wall, "frames_per_cpu_s": n / cpu,
+                   "peak_mb": peaks[kind], "load_avg_1min": load} for kind, (n, wall, cpu) in totals.items()}
+    for kind in kinds:
+        rows[kind]["ratio_to_sb3"] = rows[kind]["frames_per_s"] / rows["sb3"]["frames_per_s"]
+        rows[kind]["cpu_ratio_to_sb3"] = rows[kind]["frames_per_cpu_s"] / rows["sb3"]["frames_per_cpu_s"]
+    return rows
+
+
+def sac_main(args, write_json_atomic, git_commit, machine, versions) -> int:
+    """``--sac``: :func:`sac_side_by_side`, printed and written to ``throughput_sac.json``."""
+    if "sb3" not in args.sac_kinds:
+        raise SystemExit("--sac-kinds must include sb3 (the rates are relative to it)")
+    out = args.out if args.out != ROOT / "benchmarks" / "results" / "throughput.json" \
+        else ROOT / "benchmarks" / "results" / "throughput_sac.json"
+    rows = sac_side_by_side(args.sac_task, args.sac_frames, args.sac_rounds, args.sac_learning_starts,
+                            tuple(args.sac_kinds))
+    print(f"{'SAC on ' + args.sac_task:32s} {'frames/s':>10s} {'/ SB3':>7s} {'frames/CPU-s':>13s} {'/ SB3':>7s} "
+          f"{'peak MB':>8s}")
+    for kind, r in rows.items():
+        print(f"{kind:32s} {r['frames_per_s']:10.1f} {r['ratio_to_sb3']:6.2f}x {r['frames_per_cpu_s']:13.1f} "
+              f"{r['cpu_ratio_to_sb3']:6.2f}x {r['peak_mb']:8.0f}")
+    config = {"task": args.sac_task, "frames": args.sac_frames, "rounds": args.sac_rounds,
+              "learning_starts": args.sac_learning_starts, "kinds": list(args.sac_kinds)}
+    write_json_atomic(out, {"benchmark": "throughput_sac", "rows": rows, "config": config,
+                            "command": "python benchmarks/throughput.py --sac", "versions": versions(),
+                            "git_commit": git_commit(), "machine": machine()})
+    return 0
+
+
 def _isolated(fn, *args) -> dict:
     with mp.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
         return pool.apply(fn, args)
@@ -181,9 +301,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=30_000, help="training frames per measurement")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "throughput.json")
     parser.add_argument("--no-runs", dest="runs", action="store_false", help="leave out the whole runs")
+    parser.add_argument("--sac", action="store_true",
+                        help="only SAC side by side, SB3's SAC against ours at the same settings (issue 34); writes "
+                             "benchmarks/results/throughput_sac.json unless --out")
+    parser.add_argument("--sac-task", default="PAGAR/Hopper-v0")
+    parser.add_argument("--sac-frames", type=int, default=3000, help="frames measured per implementation")
+    parser.add_argument("--sac-rounds", type=int, default=6, help="turns the frames are measured in, alternating")
+    parser.add_argument("--sac-learning-starts", type=int, default=10_000,
+                        help="random-action frames before the first update (rl-zoo's MuJoCo setting)")
+    parser.add_argument("--sac-kinds", nargs="+", default=["sb3", "ours", "ours:bfloat16"],
+                        help="sb3, ours (SACConfig's default precision), ours:PRECISION")
     args = parser.parse_args(argv)
     from pagar_bench.files import write_json_atomic
     from pagar_bench.provenance import git_commit, machine, versions
+
+    if args.sac:
+        return sac_main(args, write_json_atomic, git_commit, machine, versions)
 
     rows: dict[str, dict] = {}
     dk, pend = "PAGAR/DoorKey-6x6-v0", "PAGAR/InvertedPendulum-v0"
