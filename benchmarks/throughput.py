@@ -188,8 +188,11 @@ def _sac_model(kind: str, task: str, learning_starts: int):
 
     torch.set_num_threads(1)
     t = spec(task)
-    # "ours" runs SACConfig's default precision, "ours:bfloat16" (or ":float32", ":auto") that one
-    config = SACConfig(learning_starts=learning_starts, **({"precision": kind.split(":")[1]} if ":" in kind else {}))
+    # "ours" runs SACConfig's defaults, "ours:bfloat16" (or ":float32", ":auto") that precision,
+    # "ours:PRECISION:compile" with SACConfig.compile (compiled during the warm-up, not timed)
+    parts = kind.split(":")
+    config = SACConfig(learning_starts=learning_starts, **({"precision": parts[1]} if len(parts) > 1 else {}),
+                       compile="compile" in parts[2:])
     if kind == "sb3":
         from stable_baselines3 import SAC
 
@@ -310,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sac-learning-starts", type=int, default=10_000,
                         help="random-action frames before the first update (rl-zoo's MuJoCo setting)")
     parser.add_argument("--sac-kinds", nargs="+", default=["sb3", "ours", "ours:bfloat16"],
-                        help="sb3, ours (SACConfig's default precision), ours:PRECISION")
+                        help="sb3, ours (SACConfig's defaults), ours:PRECISION, ours:PRECISION:compile")
     args = parser.parse_args(argv)
     from pagar_bench.files import write_json_atomic
     from pagar_bench.provenance import git_commit, machine, versions

@@ -400,3 +400,20 @@ def test_bad_config_raises(field, value, match):
 def test_discrete_task_is_refused():
     with pytest.raises(PagarBenchError, match="Box actions"):
         SACAgent(spec("PAGAR/DoorKey-5x5-v0"), tiny(), 0)
+
+
+@pytest.mark.slow
+def test_compiled_gradients_equal_eager():
+    """SACConfig.compile: torch.compile'd gradients equal the eager ones (float32, fused kernels
+    sum in another order: a tolerance, not bit for bit)."""
+    agent = filled(tiny(compile=True))
+    batch = agent.sample()
+    noise = torch.randn((2 * agent.config.batch_size, agent.action_dim))
+    before = agent.updates
+    agent.update(batch)  # compiles
+    assert agent._compiled is not None and agent.updates == before + 1
+    (l_eager, g_eager), (l_comp, g_comp) = agent.gradients(batch, None, noise), agent._compiled(batch, None, noise)
+    for key in ("critic_loss", "actor_loss", "alpha_loss"):
+        torch.testing.assert_close(l_comp[key], l_eager[key], rtol=1e-5, atol=1e-6)
+    for a, b in zip(g_comp, g_eager):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)

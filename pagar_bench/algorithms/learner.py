@@ -80,10 +80,10 @@ def checked_step(optimizer: torch.optim.Optimizer, key: str, warn: Callable[[str
     ``warn`` called with ``{key}_nonfinite_grad``. (:func:`finite_step` after its backward pass;
     SAC's update, which computes its gradients by hand, directly.)"""
     grads = [p.grad for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
-    # one fused norm and one sync, not one per tensor (IQ-Learn and SAC step every env step)
-    total = torch.nn.utils.get_total_norm(grads) if hasattr(torch.nn.utils, "get_total_norm") and grads \
-        else torch.stack([g.norm() for g in grads]).sum() if grads else torch.zeros(())
-    if grads and not math.isfinite(float(total)):
+    # one fused norm and one sync, not one per tensor (IQ-Learn and SAC step every env step);
+    # torch._foreach_norm directly: get_total_norm's grouping by device and dtype costs more
+    # Python than the norms (about 0.3 ms a step on two busy cores)
+    if grads and not math.isfinite(float(torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads))))):
         optimizer.zero_grad()
         if warn is not None:
             warn(f"{key}_nonfinite_grad")

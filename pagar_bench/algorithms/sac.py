@@ -73,6 +73,10 @@ class SACConfig:
             and every other layer; fast on CPUs with AMX; not bit-comparable with float32,
             and not yet shown to learn the same), or ``"auto"``: bfloat16 where the CPU has
             AMX. Acting is always float32.
+        compile: run the update's gradient computation (:meth:`SACAgent.gradients`) through
+            ``torch.compile`` (inductor; it needs a C++ compiler and takes 30-60 s the first
+            time in a process): the same equations with the elementwise work fused. Off by
+            default.
     """
 
     n_envs: int = setting(1, low=1, high=256)
@@ -90,6 +94,7 @@ class SACConfig:
     auto_alpha: bool = True
     target_entropy: float = setting(-1.0, low=-1e3, high=1e3)
     precision: str = setting("float32", choices=PRECISIONS)
+    compile: bool = False
 
     def __post_init__(self) -> None:
         check_config(self, "SACConfig")
@@ -325,6 +330,7 @@ class SACAgent:
         self._action_shape = act_space.shape
         self._warn = warn
         self.updates = 0
+        self._compiled: Callable[..., Any] | None = None
 
     # -- acting ------------------------------------------------------------------------
 
@@ -408,7 +414,9 @@ class SACAgent:
         counted (``warn("sac_nonfinite_loss")`` or ``..._grad``). Returns detached scalars.
         """
         noise = torch.randn((2 * batch["obs"].shape[0], self.action_dim), generator=self.generator)
-        losses, grads = self.gradients(batch, rewards, noise)
+        if self.config.compile and self._compiled is None:
+            self._compiled = torch.compile(self.gradients, dynamic=False)
+        losses, grads = (self._compiled or self.gradients)(batch, rewards, noise)
         if math.isfinite(float(losses["critic_loss"] + losses["actor_loss"])):
             for param, grad in zip(self._params, grads):
                 param.grad = grad
