@@ -312,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sac-rounds", type=int, default=6, help="turns the frames are measured in, alternating")
     parser.add_argument("--sac-learning-starts", type=int, default=10_000,
                         help="random-action frames before the first update (rl-zoo's MuJoCo setting)")
-    parser.add_argument("--sac-kinds", nargs="+", default=["sb3", "ours", "ours:bfloat16"],
+    parser.add_argument("--sac-kinds", nargs="+",
+                        default=["sb3", "ours", "ours:bfloat16", "ours:float32:compile", "ours:bfloat16:compile"],
                         help="sb3, ours (SACConfig's defaults), ours:PRECISION, ours:PRECISION:compile")
     args = parser.parse_args(argv)
     from pagar_bench.files import write_json_atomic
