@@ -41,6 +41,7 @@ PAGES = {
     "transfer": "docs/results.md",
     "view": "docs/performance.md",
     "throughput": "docs/performance.md",
+    "throughput_sac": "docs/algorithms/sac.md",
     "leaderboard": "docs/benchmarking.md",
 }
 MARKER = re.compile(r"^<!-- table:([\w-]+) -->$", re.M)  # a block opens on a line of its own
@@ -262,6 +263,36 @@ def table_throughput() -> str:
     return text
 
 
+def _sac_label(kind: str) -> str:
+    """A ``--sac-kinds`` name as the table says it."""
+    if kind == "sb3":
+        return "SB3's SAC"
+    parts = kind.split(":")
+    settings = ([f"`precision={parts[1]}`"] if len(parts) > 1 else []) + (["`compile=true`"] if "compile" in parts[2:]
+                                                                          else [])
+    return "ours, " + ", ".join(settings) if settings else "ours (defaults)"
+
+
+def table_throughput_sac() -> str:
+    t = _load("throughput_sac.json")
+    if not t:
+        return "_not measured yet: run `python benchmarks/throughput.py --sac`_"
+    rows = ["| implementation | frames/s | / SB3's SAC | frames per CPU second | / SB3's SAC | peak memory (MB) |",
+            "|---|---|---|---|---|---|"]
+    for kind in t["config"]["kinds"]:  # in the order measured (the file's keys are sorted)
+        r = t["rows"][kind]
+        rows.append(f"| {_sac_label(kind)} | {r['frames_per_s']:,.1f} | {r['ratio_to_sb3']:.2f}x | "
+                    f"{r['frames_per_cpu_s']:,.1f} | {r['cpu_ratio_to_sb3']:.2f}x | {r['peak_mb']:.0f} |")
+    c, m = t["config"], t["machine"]
+    load = next(iter(t["rows"].values()))["load_avg_1min"]
+    return ("\n".join(rows) + f"\n\nOne run on {c['task']}, {m['cpus']} cores (1-minute load {load[0]:.1f} at the start, "
+            f"{load[1]:.1f} at the end): each implementation in its own process with one torch thread, at the same "
+            f"settings (SB3's SAC defaults, one env, `learning_starts` {c['learning_starts']:,}), {c['frames']:,} "
+            f"training frames each after the random-action phase and 200 warm-up updates, measured in {c['rounds']} "
+            "alternating turns so that all see the same load. Produced by `python benchmarks/throughput.py --sac` "
+            f"at commit {t['git_commit'][:7]}.")
+
+
 def table_transfer() -> str:
     """One table per task measured: DoorKey-5x5's (``transfer.json``) first, then ``transfer_<task>.json``."""
     tables = [t for t in [_load("transfer.json")] + [_load(p.name) for p in sorted(RESULTS.glob("transfer_*.json"))]
@@ -328,6 +359,7 @@ TABLES = {
     "sanity_hopper": lambda page: _sanity(page, "hopper", "python benchmarks/sanity.py --preset hopper"),
     "leaderboard": table_leaderboard,
     "throughput": lambda page: table_throughput(),
+    "throughput_sac": lambda page: table_throughput_sac(),
     "transfer": lambda page: table_transfer(),
     "ablation_pagar": lambda page: table_ablation("pagar-gail-doorkey6-1demo"),
     "ablation_pagar_vail": lambda page: table_ablation("pagar-vail-doorkey6-1demo"),

@@ -65,7 +65,7 @@ def finite_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, key: str,
     anyway): then the step is skipped (weights untouched) and ``warn`` is called with
     ``key`` and the fault (``{key}_nonfinite_loss``, ``{key}_nonfinite_grad``)."""
     optimizer.zero_grad()
-    if not math.isfinite(float(loss)):
+    if not math.isfinite(float(loss.detach())):
         if warn is not None:
             warn(f"{key}_nonfinite_loss")
         return False

@@ -68,9 +68,9 @@ class SACConfig:
         alpha: the temperature's starting value (with ``auto_alpha``), else its fixed value.
         auto_alpha: learn the temperature so that the policy's entropy tracks H_target.
         target_entropy: H_target per action dimension (SAC's -1: H_target = -|A|).
-        precision: the dtype of the hidden-to-hidden matmuls of the updates (the costly
-            ones): ``"float32"`` (the default), ``"bfloat16"`` (float32 weights, optimiser
-            and every other layer; fast on CPUs with AMX; not bit-comparable with float32,
+        precision: the dtype of the matmuls of the hidden layers in the updates (the
+            costly ones): ``"float32"`` (the default), ``"bfloat16"`` (float32 weights,
+            optimiser, output layers and Q's sum; fast on CPUs with AMX; not bit-comparable with float32,
             and not yet shown to learn the same), or ``"auto"``: bfloat16 where the CPU has
             AMX. Acting is always float32.
         compile: run the update's gradient computation (:meth:`SACAgent.gradients`) through
