@@ -15,11 +15,11 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from pagar_bench.algorithms.ppo import PPOConfig, ReturnScaler, compute_gae, make_actor_critic, ppo_update
-from pagar_bench.algorithms.rollout import EpisodeStats, Rollout, RolloutCollector, evaluate_policy, make_vec_env
+from pagar_bench.algorithms.rollout import CollectingAgent, Rollout, RolloutCollector, evaluate_policy, make_vec_env
 from pagar_bench.tasks.spec import TaskSpec
 
 
-class PPOAgent:
+class PPOAgent(CollectingAgent):
     """One PPO policy and what it acts and learns with.
 
     Args:
@@ -44,20 +44,6 @@ class PPOAgent:
     def policy(self) -> ActorCriticPolicy:
         """The SB3 actor-critic (``self.model.policy``)."""
         return self.model.policy
-
-    @property
-    def frames(self) -> int:
-        """Env frames this agent has stepped."""
-        return self.collector.frames
-
-    @frames.setter
-    def frames(self, value: int) -> None:
-        self.collector.frames = value
-
-    @property
-    def stats(self) -> EpisodeStats:
-        """The training episodes finished since the last :meth:`EpisodeStats.drain`."""
-        return self.collector.stats
 
     def collect(self) -> Rollout:
         """``n_steps`` steps of every env under the current policy."""

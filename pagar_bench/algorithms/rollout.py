@@ -106,6 +106,27 @@ class EpisodeStats:
         return out
 
 
+class CollectingAgent:
+    """The frame count and training episodes of an agent that steps its envs through
+    ``self.collector`` (a :class:`RolloutCollector` or a ``replay.OnlineCollector``)."""
+
+    collector: Any
+
+    @property
+    def frames(self) -> int:
+        """Env frames this agent has stepped."""
+        return self.collector.frames
+
+    @frames.setter
+    def frames(self, value: int) -> None:
+        self.collector.frames = value
+
+    @property
+    def stats(self) -> EpisodeStats:
+        """The training episodes finished since the last :meth:`EpisodeStats.drain`."""
+        return self.collector.stats
+
+
 # ---------------------------------------------------------------------------------------
 # the policy's heads, without SB3's per-call distribution objects
 #

@@ -27,14 +27,13 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from torch import nn
 
 from pagar_bench.algorithms.learner import adam, adam_step, checked_step
 from pagar_bench.algorithms.replay import OnlineCollector, OnlineReplay
-from pagar_bench.algorithms.rollout import EpisodeStats, make_vec_env
+from pagar_bench.algorithms.rollout import CollectingAgent, make_vec_env
 from pagar_bench.algorithms.sb3_models import make_twin_sac_model
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.reward import LOG_STD_BOUNDS, SquashedGaussianActor
@@ -268,7 +267,7 @@ def squashed_sample(mu: torch.Tensor, log_std: torch.Tensor, noise: torch.Tensor
     return action, log_prob - torch.log(1.0 - action.pow(2) + 1e-6).sum(-1)
 
 
-class SACAgent:
+class SACAgent(CollectingAgent):
     """One SAC policy and what it acts and learns with: envs, replay, actor, twin critics and
     their targets, temperature, one fused Adam, and an SB3 ``SAC`` model (:attr:`model`) that
     runs the same modules (``predict``, ``save``, evaluation).
@@ -335,20 +334,6 @@ class SACAgent:
     # -- acting ------------------------------------------------------------------------
 
     @property
-    def frames(self) -> int:
-        """Env frames this agent has stepped."""
-        return self.collector.frames
-
-    @frames.setter
-    def frames(self, value: int) -> None:
-        self.collector.frames = value
-
-    @property
-    def stats(self) -> EpisodeStats:
-        """The training episodes finished since the last :meth:`EpisodeStats.drain`."""
-        return self.collector.stats
-
-    @property
     def alpha(self) -> float:
         """The temperature now."""
         return float(self.temperature.alpha)
@@ -381,8 +366,9 @@ class SACAgent:
 
     @property
     def ready(self) -> bool:
-        """Whether updates have begun: more than ``learning_starts`` frames stepped (SB3's rule)."""
-        return self.collector.frames > self.config.learning_starts
+        """Whether updates have begun: more than ``learning_starts`` frames stepped (SB3's rule)
+        and a replay to sample (a learner loaded without its checkpoint's replay refills it)."""
+        return self.collector.frames > self.config.learning_starts and self.replay.size > 0
 
     def sample(self) -> dict[str, torch.Tensor]:
         """A batch of ``batch_size`` replay transitions (``obs``, ``actions`` in [-1, 1], ``next_obs``,
