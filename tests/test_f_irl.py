@@ -22,6 +22,7 @@ from pagar_bench.algorithms.f_irl import (
     h_function,
     make_firl_objective,
 )
+from pagar_bench.errors import PagarBenchError
 from pagar_bench.reward import LearnedReward, StateReward, make_reward
 
 torch.set_num_threads(1)
@@ -334,3 +335,45 @@ def test_return_scaler_resumes_its_statistics_and_starts_each_env_on_a_fresh_ret
     torch.testing.assert_close(resumed(more, dones[:8]), ended(more, dones[:8]))
     assert (resumed.mean, resumed.var, resumed.count) == (ended.mean, ended.var, ended.count)
     assert resumed.count == pytest.approx(scaler.count + 24)
+
+
+def test_firl_with_a_sac_policy_learner_runs_saves_and_reloads(tmp_path):
+    """policy_learner="sac": the policy is a SACAgent trained on r_theta relabelling its replay
+    batches; the learner saves (with and without its replay) and reloads."""
+    from pagar_bench.algorithms.sac import SACAgent
+
+    tiny = dict(n_envs=2, n_steps=32, classifier_steps=2, classifier_batch=32, policy_learner="sac",
+                sac_learning_starts=32, sac_buffer_size=1024, sac_batch_size=32)
+    learner = FIRL("PAGAR/InvertedPendulum-v0", demos=1, seed=0, **tiny)
+    assert isinstance(learner.agent, SACAgent) and learner.config.sac_config().gamma == learner.config.gamma
+    before = {k: v.clone() for k, v in learner.reward.state_dict().items()}
+    seen = []
+    relabel = learner._relabel
+    learner._relabel = lambda batch: seen.append(batch) or relabel(batch)
+    learner.learn(128)  # 2 iterations of 64 SAC steps, updates from frame 33
+    assert learner.frames == 128 and learner.iterations == 2 and learner.agent.updates == 128 - 32
+    # every replay batch scored by the learned reward, and the latest states once an iteration
+    assert len(seen) == learner.agent.updates + learner.iterations
+    assert any(not torch.equal(before[k], v) for k, v in learner.reward.state_dict().items())
+    assert all(math.isfinite(v) for k, v in learner.metrics.items() if isinstance(v, float))
+    assert "policy/critic_loss" in learner.metrics and "reward/irl_loss" in learner.metrics
+    obs = learner.expert.observations[:8].numpy()
+    actions = learner.policy.predict(obs, deterministic=True)[0]
+    learner.save(tmp_path / "plain")
+    learner.save(tmp_path / "checkpoint", training_state=True)
+    loaded = Learner.load(tmp_path / "plain")
+    assert isinstance(loaded, FIRL) and loaded.sac and loaded.frames == 128 and loaded.agent.updates == 96
+    np.testing.assert_array_equal(loaded.policy.predict(obs, deterministic=True)[0], actions)
+    for a, b in zip(learner.agent._params, loaded.agent._params):
+        assert torch.equal(a, b)
+    resumed = Learner.load(tmp_path / "checkpoint", demos=1)
+    assert resumed.agent.replay.size == 128 and torch.equal(resumed.agent.replay.obs[:128], learner.agent.replay.obs[:128])
+    resumed.learn(192)
+    assert resumed.frames == 192 and resumed.agent.updates == 96 + 64
+    # the default is still PPO
+    assert FIRL.Config().policy_learner == "ppo"
+
+
+def test_firl_sac_policy_learner_refuses_discrete_actions():
+    with pytest.raises(PagarBenchError, match="Box actions"):
+        FIRL(DOORKEY, demos=1, seed=0, policy_learner="sac", n_envs=2, n_steps=32)

@@ -27,6 +27,7 @@ from pagar_bench.algorithms.irl import IRLObjective
 from pagar_bench.algorithms.learner import Learner, adam
 from pagar_bench.algorithms.ppo import PPOConfig
 from pagar_bench.algorithms.rollout import Rollout, score
+from pagar_bench.algorithms.sac import SACAgent, SACConfig, metrics_of
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.networks import MINIGRID_HIDDEN, MLP, MUJOCO_HIDDEN, is_minigrid_view, make_encoder
 from pagar_bench.reward import LearnedReward, make_reward
@@ -34,6 +35,8 @@ from pagar_bench.tasks.spec import TaskSpec
 from pagar_bench.validation import setting
 
 DIVERGENCES = ("fkl", "rkl", "js")
+#: choices of :attr:`FIRLConfig.policy_learner`
+POLICY_LEARNERS = ("ppo", "sac")
 
 
 @dataclass
@@ -62,6 +65,23 @@ class FIRLConfig(PPOConfig):
     absorbing: bool = True  # marginals over S + an absorbing state after termination (docs)
     center_h: bool = True  # without episode lengths: h - E_rho_theta[h] (docs)
     normalize_reward: bool = True  # PPO sees r / std(discounted return); the learned reward is r
+    # the policy learner: PPO (the default), or SAC (Box actions) on the learned reward
+    # relabelling its replay batches, n_steps * n_envs SAC steps an iteration (docs)
+    policy_learner: str = setting("ppo", choices=POLICY_LEARNERS)
+    sac_learning_starts: int = setting(10_000)  # SACConfig's (rl-zoo's MuJoCo setting)
+    sac_buffer_size: int = setting(1_000_000, low=1, high=10_000_000)
+    sac_batch_size: int = setting(256, low=1, high=1 << 16)
+
+    # fields added after runs were recorded, and the value those runs had (what the sweep
+    # compares a record without the field against: pagar_bench.protocol.learner_diff)
+    ADDED_FIELDS: ClassVar[dict[str, Any]] = {"policy_learner": "ppo", "sac_learning_starts": 10_000,
+                                              "sac_buffer_size": 1_000_000, "sac_batch_size": 256}
+
+    def sac_config(self) -> SACConfig:
+        """The settings of the SAC policy learner: SACConfig's (SB3's SAC, one env) with this
+        config's discount and ``sac_*`` fields."""
+        return SACConfig(gamma=self.gamma, learning_starts=self.sac_learning_starts, buffer_size=self.sac_buffer_size,
+                         batch_size=self.sac_batch_size)
 
     @classmethod
     def for_task(cls, task: TaskSpec, **overrides: Any) -> "FIRLConfig":
@@ -319,10 +339,11 @@ def segment_ids(rollout: Rollout) -> torch.Tensor:
 
 
 class FIRL(Learner):
-    """f-IRL with a PPO policy learner and a state-only reward r_theta(s).
+    """f-IRL with a PPO (or SAC) policy learner and a state-only reward r_theta(s).
 
     ``FIRL(task, demos, seed=0, **config)``: see :class:`FIRLConfig`. ``.reward`` is the
-    ``"state"`` :class:`LearnedReward`; ``.policy`` the SB3 PPO model trained under it.
+    ``"state"`` :class:`LearnedReward`; ``.policy`` the SB3 PPO model trained under it (with
+    ``policy_learner="sac"``: the SB3 SAC model of a :class:`SACAgent`).
     """
 
     algo: ClassVar[str] = "f-irl"
@@ -332,9 +353,19 @@ class FIRL(Learner):
     def default_config(cls, task: TaskSpec) -> FIRLConfig:
         return FIRLConfig.for_task(task)
 
+    @property
+    def sac(self) -> bool:
+        """Whether the policy learner is SAC (``policy_learner="sac"``)."""
+        return self.config.policy_learner == "sac"
+
     def _build(self) -> None:
         c = self.config
-        self.agent = PPOAgent(self.task, c, self.seed, warn=self.warn)
+        if self.sac:
+            # every draw of the agent (random and policy actions, batches) from the learner's
+            # generator, which a training checkpoint saves
+            self.agent = SACAgent(self.task, c.sac_config(), self.seed, generator=self.generator, warn=self.warn)
+        else:
+            self.agent = PPOAgent(self.task, c, self.seed, warn=self.warn)
         self.irl = make_firl_objective((self.agent.venv.observation_space, self.agent.venv.action_space), c,
                                        self.algo, self.task.id, self.generator)
         self.irl.horizon = self.task.horizon if c.absorbing else None  # PAGAR's batches: never
@@ -348,6 +379,8 @@ class FIRL(Learner):
                                   "episode_length": torch.tensor(len(ends) / float(ends.sum()))}
 
     def _iteration(self) -> dict[str, float]:
+        if self.sac:
+            return self._sac_iteration()
         c = self.config
         # 1. train the policy under the current r_theta
         for _ in range(c.policy_updates):
@@ -368,6 +401,39 @@ class FIRL(Learner):
             self.finite_step(self.reward_optimizer, loss, "reward")
         return iteration_metrics(stats, ppo, rewards, self.agent)
 
+    def _relabel(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """r_theta of a SAC replay batch, as it is now."""
+        with torch.no_grad():
+            return self.irl.reward(batch["obs"], batch["actions"], batch["next_obs"], batch["terminated"])
+
+    def _sac_iteration(self) -> dict[str, float]:
+        """``policy_updates`` x ``n_steps * n_envs`` SAC steps on the current r_theta (each
+        replay batch relabelled with it), then the classifier and reward steps on the states
+        of the latest ``n_steps * n_envs`` of them, one trajectory each (the per-state
+        covariance, as PAGAR's flat batches)."""
+        c, agent = self.config, self.agent
+        frames = c.n_steps * c.n_envs
+        start, ends = agent.frames, len(agent.stats.returns)
+        sac: dict[str, torch.Tensor] = {}
+        for _ in range(c.policy_updates):
+            target = agent.frames + frames
+            while agent.frames < target:
+                sac = agent.round(self._relabel) or sac
+        latest = agent.replay.latest(min(frames, agent.frames - start))
+        states = {"obs": latest["obs"]}
+        if c.absorbing:
+            # renewal estimate of the mean episode length over this iteration, at most T
+            ends = len(agent.stats.returns) - ends
+            states["episode_length"] = torch.tensor(min(float(self.task.horizon), (agent.frames - start) / max(ends, 1)))
+        stats: dict[str, float] = {}
+        for _ in range(c.reward_steps):
+            loss, stats = self.irl.loss(self.expert_states, states)
+            self.finite_step(self.reward_optimizer, loss, "reward")
+        metrics = {f"reward/{k}": v for k, v in stats.items()}
+        metrics["reward/mean_learned_reward"] = float(self._relabel(latest).mean())
+        metrics.update(metrics_of(sac, agent))
+        return metrics
+
     @property
     def reward(self):
         return self.irl.reward
@@ -382,15 +448,27 @@ class FIRL(Learner):
 
     def _modules(self):
         # the reward is saved and restored by the base class (reward/)
+        if self.sac:
+            return {**{f"sac_{k}": m for k, m in self.agent.modules().items()}, "classifier": self.irl.classifier}
         return {"policy": self.agent.policy, "classifier": self.irl.classifier}
 
     def _optimizers(self):
-        return {"policy": self.agent.policy.optimizer, "reward": self.reward_optimizer,
-                "classifier": self.irl.classifier_optimizer}
+        policy = self.agent.optimizer if self.sac else self.agent.policy.optimizer
+        return {"policy": policy, "reward": self.reward_optimizer, "classifier": self.irl.classifier_optimizer}
 
     def _extra_state(self):
-        return {"return_scaler": self.agent.scaler.state()}
+        return {"sac": self.agent.state()} if self.sac else {"return_scaler": self.agent.scaler.state()}
 
     def _load_extra_state(self, state):
-        if "return_scaler" in state:
+        if self.sac:
+            self.agent.load_state(state.get("sac", {}))
+        elif "return_scaler" in state:
             self.agent.scaler.load_state(state["return_scaler"])
+
+    def _extra_tensors(self):
+        # checkpoints only: SAC's replay
+        return self.agent.tensors() if self.sac else {}
+
+    def _load_extra_tensors(self, tensors):
+        if self.sac:
+            self.agent.load_tensors(tensors)

@@ -58,6 +58,12 @@ class OnlineReplay:
         idx = torch.randint(self.size, (n,), generator=generator)
         return {name: getattr(self, name)[idx] for name in self._fields()}
 
+    def latest(self, n: int) -> dict[str, torch.Tensor]:
+        """The ``n`` transitions written last (at most :attr:`size`), oldest first."""
+        n = min(n, self.size)
+        idx = (self.pos - n + torch.arange(n)) % self.capacity
+        return {name: getattr(self, name)[idx] for name in self._fields()}
+
     def tensors(self) -> dict[str, torch.Tensor]:
         """The filled part and where it writes next (what a checkpoint keeps)."""
         return {**{f"replay/{name}": getattr(self, name)[:self.size] for name in self._fields()},
