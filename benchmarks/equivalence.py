@@ -14,6 +14,10 @@ change and at the commit after, then compare:
 
 Equal means byte for byte: the same curve, final metrics, frame and iteration counts,
 learner config, weights and saved files. Each run is its own process with one torch thread.
+A learner setting added since BEFORE was made is not a difference when AFTER has it at the
+value the runs before it had (its config's ``ADDED_FIELDS``): the compare leaves it out of the
+record's ``learner_config`` and of ``learner/learner.json`` (whose content AFTER keeps for
+this), and names it.
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ VARIANTS: tuple[tuple[str, str, dict], ...] = (
 )
 VARIANT_FRAMES = 4096
 MACHINE_FIELDS = {"wall_time_s", "peak_memory_mb", "host", "git_commit", "git_dirty", "versions"}
+LEARNER_JSON = "learner/learner.json"
 
 
 def _digest_files(folder: Path) -> dict[str, str]:
@@ -70,9 +75,10 @@ def one_run(algo: str, task: str, overrides: dict, queue) -> None:
     learner = record.pop("_learner")
     comparable = {k: v for k, v in record.items() if k not in MACHINE_FIELDS}
     comparable["curve"] = [{k: v for k, v in p.items() if k != "wall_time_s"} for p in record["curve"]]
+        learner_json = json.loads((Path(tmp) / "run" / LEARNER_JSON).read_text())
     files.pop("run.json", None)  # holds the wall times; its content is compared above
     queue.put({"algo": algo, "task": task, "overrides": overrides, "record": json.loads(json.dumps(comparable)),
-               "weights": weights_digest(learner), "files": files})
+               "weights": weights_digest(learner), "files": files, "learner_json": learner_json})
 
 
 def _key(run: dict) -> tuple[str, str, str]:
@@ -111,7 +117,29 @@ def _differences(a, b, path: str = "") -> list[str]:
     return []
 
 
+def without_added(before: dict, after: dict) -> tuple[dict, list[str]]:
+    """``after`` without the learner settings added since ``before`` was made at the value the
+    runs before had (the config's ``ADDED_FIELDS``), in its record and its ``learner.json``
+    digest; and their names."""
+    from pagar_bench.algorithms import learner_class
+
+    added = getattr(learner_class(after["algo"]).Config, "ADDED_FIELDS", {})
+    had, has = before["record"].get("learner_config", {}), after["record"].get("learner_config", {})
+    names = sorted(k for k, v in has.items() if k not in had and k in added and added[k] == v)
+    if not names:
+        return after, []
+    record = {**after["record"], "learner_config": {k: v for k, v in has.items() if k not in names}}
+    files = dict(after["files"])
+    if "learner_json" in after:  # the file as the learner writes it (persistence.save_learner), without them
+        meta = {**after["learner_json"], "config": {k: v for k, v in after["learner_json"]["config"].items()
+                                                    if k not in names}}
+        text = json.dumps(meta, indent=2, sort_keys=True, allow_nan=False)
+        files[LEARNER_JSON] = hashlib.sha256(text.encode()).hexdigest()
+    return {**after, "record": record, "files": files}, names
+
+
 def compare(before: Path, after: Path) -> int:
+    sys.path.insert(0, str(ROOT))
     a = {_key(r): r for r in json.loads(before.read_text())["runs"]}
     b = {_key(r): r for r in json.loads(after.read_text())["runs"]}
     failures = 0
@@ -121,13 +149,16 @@ def compare(before: Path, after: Path) -> int:
             print(f"{key[0]:<12} {key[1]:<28} only in {'after' if key not in a else 'before'}")
             failures += 1
             continue
-        rec = _differences(a[key]["record"], b[key]["record"])
-        weights = a[key]["weights"] == b[key]["weights"]
-        files = _differences(a[key]["files"], b[key]["files"])
+        now, added = without_added(a[key], b[key])
+        rec = _differences(a[key]["record"], now["record"])
+        weights = a[key]["weights"] == now["weights"]
+        files = _differences(a[key]["files"], now["files"])
         ok = not rec and weights and not files
         failures += not ok
         print(f"{key[0]:<12} {key[1]:<28} {key[2][:40]:<40} {'same' if not rec else 'DIFFERS':<8} {'same' if weights else 'DIFFER':<8} "
               f"{'same' if not files else 'DIFFER'}")
+        if added:
+            print(f"    settings added since, at the value the runs before had: {', '.join(added)}")
         for line in (rec + files)[:10]:
             print(f"    {line}")
     print("identical" if not failures else f"{failures} run(s) differ")

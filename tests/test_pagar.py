@@ -62,7 +62,7 @@ def test_reward_loss_is_minus_c_times_regret_with_ratios_of_the_current_policies
                           extra_batches, clamp_rewards=True):
         r_agent = torch.zeros(agent["obs"].shape[0], requires_grad=True)
         r_extra = [torch.zeros(b["obs"].shape[0], requires_grad=True) for b in extra_batches]
-        loss, stats = extra_loss(r_agent, r_extra)
+        loss, stats = extra_loss(r_agent, r_extra, {"irl_loss": 1.0})
         loss.backward()
         captured.update(grad_a=r_agent.grad, grad_p=r_extra[0].grad, n_extra=len(extra_batches))
         return {"irl_loss": 1.0, **stats}
@@ -210,12 +210,12 @@ def test_policies_reward_adds_the_log_prob_corrections_of_each_mode(monkeypatch,
     seen = []
     real_gae = agent_module.compute_gae
 
-    def spy(rollout, rewards, gamma, lam):
+    def spy(rollout, rewards, gamma, lam, *more):
         # called after both rollouts, before any update: pi_A is the one that collected B_A
         with torch.no_grad():
             logp_a = evaluate_policy(antagonist, rollout.flat("obs"), rollout.flat("actions"))[1]
             seen.append((rewards.clone(), score(learner.irl.reward, rollout), logp_a, rollout.flat("log_probs")))
-        real_gae(rollout, rewards, gamma, lam)
+        real_gae(rollout, rewards, gamma, lam, *more)
 
     monkeypatch.setattr(agent_module, "compute_gae", spy)
     learner._iteration()
@@ -275,9 +275,9 @@ def test_unknown_policy_reward_is_refused():
 def test_reward_first_moves_the_reward_step_before_the_rollouts_are_scored(monkeypatch, reward_first):
     learner = _learner(reward_first=reward_first)
     order = []
-    real_update, real_score = learner._reward_update, pagar_module.score
+    real_update, real_score = learner._reward_update, learner.irl.policy_rewards
     monkeypatch.setattr(learner, "_reward_update", lambda *a: order.append("reward") or real_update(*a))
-    monkeypatch.setattr(pagar_module, "score", lambda *a: order.append("score") or real_score(*a))
+    monkeypatch.setattr(learner.irl, "policy_rewards", lambda *a, **k: order.append("score") or real_score(*a, **k))
     monkeypatch.setattr(agent_module, "ppo_update", lambda *a, **k: order.append("ppo") or {})
     metrics = learner._iteration()
     expected = ["score", "score", "ppo", "ppo", "reward"]

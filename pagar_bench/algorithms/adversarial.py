@@ -10,16 +10,24 @@ steps. The decisions behind the defaults: ``docs/algorithms/gail.md``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar
 
 import torch
 
 from pagar_bench.algorithms.irl import GAILObjective, IRLObjective, VAILObjective
 from pagar_bench.algorithms.learner import ExpertBuffer
-from pagar_bench.algorithms.ppo import PPOConfig
+from pagar_bench.algorithms.ppo import PPOConfig, torch_ac_init
 from pagar_bench.reward import TRANSFORMS, make_reward
 from pagar_bench.tasks.spec import TaskSpec
 from pagar_bench.validation import setting
+
+
+#: what a discriminator step does with its gradient (:meth:`Learner.clipped_step`)
+REWARD_GRAD_CLIPS = ("none", "norm", "nan_to_num")
+#: the expert samples of each discriminator step: as many as the agent batch, drawn; or every frame
+EXPERT_BATCHES = ("sampled", "all")
+#: when a dual variable (VAIL's beta, PAGAR's c) moves on a step's constraint value
+DUAL_UPDATES = ("after_step", "before_step")
 
 
 @dataclass
@@ -37,6 +45,22 @@ class AdversarialConfig(PPOConfig):
     bottleneck: int = setting(32, low=1, high=4096)
     info_constraint: float = setting(0.5, low=0.0, high=1e6)
     beta_lr: float = setting(1e-4, low=0.0, high=10.0)
+    # the PAGAR authors' MiniGrid code as settings (docs/algorithms/gail.md, "The authors' protocol as settings")
+    reward_first: bool = True  # the reward steps on a rollout before scoring it (False: reward last)
+    reward_clamp: bool = True  # PPO's rewards clamped to +-reward_clip (False: made finite only)
+    log_pi_reward: bool = False  # GAIL and VAIL: PPO maximises r + log pi(a|s) (PAGAR: policy_reward)
+    reward_grad_clip: str = setting("none", choices=REWARD_GRAD_CLIPS)  # the discriminator's gradient
+    expert_batch: str = setting("sampled", choices=EXPERT_BATCHES)  # each step's expert samples
+    disc_action_encoding: str = setting("one-hot", choices=("one-hot", "index"))  # a Discrete action into D
+    vail_head: str = setting("linear", choices=("linear", "categorical"))  # what scores VAIL's code
+    vail_reward_z: str = setting("mean", choices=("mean", "sample"))  # the code PPO's rewards read
+    beta_reset: bool = False  # VAIL's beta back to 0 before every iteration's steps
+    beta_update: str = setting("after_step", choices=DUAL_UPDATES)  # beta moves on a step's KL after / before it
+
+    ADDED_FIELDS: ClassVar[dict[str, Any]] = {
+        **PPOConfig.ADDED_FIELDS, "reward_first": True, "reward_clamp": True, "log_pi_reward": False,
+        "reward_grad_clip": "none", "expert_batch": "sampled", "disc_action_encoding": "one-hot",
+        "vail_head": "linear", "vail_reward_z": "mean", "beta_reset": False, "beta_update": "after_step"}
 
     @classmethod
     def for_task(cls, task: TaskSpec, **overrides: Any) -> "AdversarialConfig":
@@ -55,12 +79,27 @@ def make_irl(name: str, reward_space: tuple, config: AdversarialConfig, algorith
     bottleneck = config.bottleneck if name == "vail" else None
     reward = make_reward("state-action", obs_space, act_space, transform=config.transform,
                          bottleneck=bottleneck, clip=config.reward_clip, gamma=config.gamma,
-                         algorithm=algorithm, task=task_id)
+                         algorithm=algorithm, task=task_id, action_encoding=config.disc_action_encoding,
+                         **({"vail_head": config.vail_head} if name == "vail" else {}))
+    if config.init == "torch-ac":
+        torch_ac_init(reward)
     if name == "gail":
         return GAILObjective(reward, grad_penalty=config.grad_penalty)
     if name == "vail":
-        return VAILObjective(reward, info_constraint=config.info_constraint, beta_lr=config.beta_lr)
+        return VAILObjective(reward, info_constraint=config.info_constraint, beta_lr=config.beta_lr,
+                             beta_reset=config.beta_reset, beta_update=config.beta_update,
+                             reward_z=config.vail_reward_z)
     raise ValueError(name)
+
+
+def reward_stepper(learner: Any) -> Callable[[torch.optim.Optimizer, torch.Tensor, str], bool]:
+    """The ``step`` :func:`reward_steps` takes for ``learner``: its :meth:`Learner.clipped_step`
+    with the gradient treated as ``reward_grad_clip`` says (``"none"``: :meth:`Learner.finite_step`)."""
+    c = learner.config
+    if c.reward_grad_clip == "none":
+        return learner.finite_step
+    return lambda optimizer, loss, key: learner.clipped_step(optimizer, loss, key, c.reward_grad_clip,
+                                                             c.max_grad_norm)
 
 
 def reward_steps(irl: IRLObjective, optimizer: torch.optim.Optimizer, expert: ExpertBuffer,
@@ -70,10 +109,11 @@ def reward_steps(irl: IRLObjective, optimizer: torch.optim.Optimizer, expert: Ex
     """``steps`` (default ``config.reward_steps``) gradient steps on J_IRL, plus ``extra_loss`` if given.
 
     Each step draws as many expert samples as the agent batch (a ``reward_batch`` subsample
-    of ``agent`` when that is set). ``extra_loss(r_agent, r_extra)`` gets the rewards (with
-    gradient) of the agent batch of the step and of each of ``extra_batches``, computed in
-    the same forward pass as J_IRL (:meth:`IRLObjective.loss_and_rewards`; clamped unless
-    ``clamp_rewards=False``), and returns ``(loss, stats)``. ``step(optimizer, loss, key)``
+    of ``agent`` when that is set), or takes every expert frame (``expert_batch="all"``).
+    ``extra_loss(r_agent, r_extra, stats)`` gets the rewards (with gradient) of the agent
+    batch of the step and of each of ``extra_batches``, computed in the same forward pass as
+    J_IRL (:meth:`IRLObjective.loss_and_rewards`; clamped unless ``clamp_rewards=False``),
+    and J_IRL's statistics of the step, and returns ``(loss, stats)``. ``step(optimizer, loss, key)``
     takes the step (the learner's :meth:`Learner.finite_step`: a step whose loss or gradient
     is NaN/inf is skipped and counted, so a saturated discriminator cannot poison it).
     """
@@ -85,13 +125,13 @@ def reward_steps(irl: IRLObjective, optimizer: torch.optim.Optimizer, expert: Ex
             agent_mb = {k: v[idx] for k, v in agent.items()}
         else:
             agent_mb = agent
-        expert_mb = expert.sample(agent_mb["obs"].shape[0], generator)
+        expert_mb = expert.all() if config.expert_batch == "all" else expert.sample(agent_mb["obs"].shape[0], generator)
         if extra_loss is None:
             loss, stats = irl.loss(expert_mb, agent_mb)
         else:
             loss, stats, r_agent, r_extra = irl.loss_and_rewards(expert_mb, agent_mb, extra_batches,
                                                                  clamp=clamp_rewards)
-            extra, extra_stats = extra_loss(r_agent, r_extra)
+            extra, extra_stats = extra_loss(r_agent, r_extra, stats)
             loss = loss + extra
             stats.update(extra_stats)
         step(optimizer, loss, "reward")

@@ -69,7 +69,7 @@ class PPOAgent:
         ``rollout.rewards``); NaN/inf advantages and returns become 0, counted."""
         if normalize:
             rewards = self.scaler(rewards.reshape(rollout.n_steps, -1), rollout.done())
-        compute_gae(rollout, rewards, self.config.gamma, self.config.gae_lambda)
+        compute_gae(rollout, rewards, self.config.gamma, self.config.gae_lambda, self.config.bootstrap_timeouts)
         self.finite_advantages(rollout)
 
     def finite_advantages(self, rollout: Rollout) -> None:

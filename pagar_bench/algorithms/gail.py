@@ -14,10 +14,9 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from pagar_bench.algorithms.adversarial import AdversarialConfig, make_irl, reward_steps
+from pagar_bench.algorithms.adversarial import AdversarialConfig, make_irl, reward_stepper, reward_steps
 from pagar_bench.algorithms.agent import PPOAgent, iteration_metrics
 from pagar_bench.algorithms.learner import Learner, adam
-from pagar_bench.algorithms.rollout import score
 from pagar_bench.tasks.spec import TaskSpec
 
 
@@ -46,13 +45,24 @@ class GAIL(Learner):
     def _iteration(self) -> dict[str, float]:
         c = self.config
         rollout = self.agent.collect()
-        # the discriminator learns from this rollout first, then scores it: PPO sees the current reward
-        disc = reward_steps(self.irl, self.reward_optimizer, self.expert, rollout.transitions(), c, self.generator,
-                            self.finite_step)
-        rewards = score(self.irl.reward, rollout)
+        # the discriminator learns from this rollout first, then scores it: PPO sees the current
+        # reward (reward_first=False: the authors' order, the previous iteration's reward scores it)
+        if c.reward_first:
+            disc = self._reward_update(rollout)
+        rewards = self.irl.policy_rewards(rollout.transitions(), clamp=c.reward_clamp)
+        if c.log_pi_reward:  # r + log pi(a|s), the behaviour policy's log-prob (the authors' DoorKey runs)
+            finish = self.irl.reward.bounded if c.reward_clamp else self.irl.reward.finite
+            rewards = finish(rewards + rollout.flat("log_probs"))
         self.agent.compute_advantages(rollout, rewards, c.normalize_reward)
         ppo = self.agent.update([(rollout, True)], self.generator)
+        if not c.reward_first:
+            disc = self._reward_update(rollout)
         return iteration_metrics(disc, ppo, rewards, self.agent)
+
+    def _reward_update(self, rollout) -> dict[str, float]:
+        self.irl.start_iteration()
+        return reward_steps(self.irl, self.reward_optimizer, self.expert, rollout.transitions(), self.config,
+                            self.generator, reward_stepper(self))
 
     @property
     def reward(self):

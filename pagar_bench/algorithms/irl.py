@@ -46,6 +46,16 @@ class IRLObjective:
     def after_step(self, stats: dict[str, float]) -> None:
         """Dual or schedule updates after each reward step (VAIL's beta)."""
 
+    def start_iteration(self) -> None:
+        """Called before an iteration's reward steps (VAIL's ``beta_reset``)."""
+
+    @torch.no_grad()
+    def policy_rewards(self, batch: dict[str, torch.Tensor], clamp: bool = True) -> torch.Tensor:
+        """The rewards PPO gets for ``batch`` (flat transitions): the reward's, clamped to its
+        ``clip`` unless ``clamp=False`` (then made finite only)."""
+        read = self.reward if clamp else self.reward.unclamped
+        return read(**_reward_args(batch))
+
     def state(self) -> dict[str, float]:
         """Scalar state to checkpoint (e.g. beta)."""
         return {}
@@ -126,11 +136,15 @@ class VAILObjective(IRLObjective):
     name = "vail"
 
     def __init__(self, reward: LearnedReward, info_constraint: float = 0.5, beta_lr: float = 1e-4,
-                 beta: float = 0.0):
+                 beta: float = 0.0, *, beta_reset: bool = False, beta_update: str = "after_step",
+                 reward_z: str = "mean"):
         super().__init__(reward)
         self.info_constraint = info_constraint
         self.beta_lr = beta_lr
         self.beta = beta
+        self.beta_reset = beta_reset  # beta back to 0 before every iteration's steps (the PAGAR authors')
+        self.beta_update = beta_update  # "before_step": beta moves on the step's KL before its loss is formed
+        self.reward_z = reward_z  # "sample": PPO's rewards read a sampled code, not its mean
 
     def loss(self, expert, agent):
         loss, stats, _, _ = self.loss_and_rewards(expert, agent, need_rewards=False)
@@ -144,10 +158,12 @@ class VAILObjective(IRLObjective):
         z = mu + torch.randn_like(mu) * (0.5 * lv).exp()
         # KL(N(mean, var) || N(0, I)) per sample
         kl_agent, kl_expert = (0.5 * (mu.pow(2) + lv.exp() - 1.0 - lv).sum(-1)).split(sizes[:2])
-        agent_logits, expert_logits = self.reward.discriminate(z).split(sizes[:2])
+        agent_logits, expert_logits = self.reward.discriminate(z, actions[:n_ae]).split(sizes[:2])
         bce = (F.binary_cross_entropy_with_logits(agent_logits, torch.ones_like(agent_logits))
                + F.binary_cross_entropy_with_logits(expert_logits, torch.zeros_like(expert_logits)))
         kl = 0.5 * (kl_agent.mean() + kl_expert.mean())
+        if self.beta_update == "before_step":
+            self._move_beta(kl.detach().item())
         loss = bce + self.beta * (kl - self.info_constraint)
         with torch.no_grad():
             monitor = torch.stack([bce, kl, (agent_logits > 0).float().mean(),
@@ -158,14 +174,32 @@ class VAILObjective(IRLObjective):
         if not need_rewards:
             return loss, stats, None, []
         # the reward reads the code's mean (StateActionReward.logits)
-        mean_logits = self.reward.discriminate(mean).split(sizes)
+        mean_logits = self.reward.discriminate(mean, actions).split(sizes)
         finish = self.reward.bounded if clamp else self.reward.finite
         rewards = [finish(reward_from_logits(x, self.reward.transform)) for i, x in enumerate(mean_logits) if i != 1]
         return loss, stats, rewards[0], rewards[1:]
 
     def after_step(self, stats):
-        if math.isfinite(stats["kl"]):  # a NaN KL (skipped step) must not reset beta to 0
-            self.beta = max(0.0, self.beta + self.beta_lr * (stats["kl"] - self.info_constraint))
+        if self.beta_update == "after_step":
+            self._move_beta(stats["kl"])
+
+    def _move_beta(self, kl: float) -> None:
+        if math.isfinite(kl):  # a NaN KL (skipped step) must not reset beta to 0
+            self.beta = max(0.0, self.beta + self.beta_lr * (kl - self.info_constraint))
+
+    def start_iteration(self):
+        if self.beta_reset:
+            self.beta = 0.0
+
+    @torch.no_grad()
+    def policy_rewards(self, batch, clamp=True):
+        if self.reward_z == "mean":
+            return super().policy_rewards(batch, clamp)
+        # a code drawn from E(z | s, a) for each step, as the authors' rewards read it
+        mean, logvar = self.reward.encode(batch["obs"], batch["actions"])
+        z = mean + torch.randn_like(mean) * (0.5 * logvar).exp()
+        r = reward_from_logits(self.reward.discriminate(z, batch["actions"]), self.reward.transform)
+        return self.reward.bounded(r) if clamp else self.reward.finite(r)
 
     def state(self):
         return {"beta": self.beta}

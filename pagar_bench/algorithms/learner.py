@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from pagar_bench.algorithms import persistence
+from pagar_bench.algorithms.ppo import clip_gradients
 from pagar_bench.demos import Demonstrations, load as load_demos
 from pagar_bench.errors import DivergedError, PagarBenchError
 from pagar_bench.tasks import spec
@@ -281,10 +282,12 @@ class Learner:
         # one key for all metrics: the run record keeps a bounded number of warning kinds
         self.warn("metrics_nonfinite", sum(isinstance(v, float) and not math.isfinite(v) for v in self.metrics.values()))
 
-    def finite_step(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor, key: str) -> bool:
+    def finite_step(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor, key: str,
+                    max_norm: float | None = None) -> bool:
         """``zero_grad``, ``backward``, ``step``, unless the loss or a gradient is NaN/inf (or the
         gradient so large its norm overflows float32, a step that would wreck the weights
-        anyway): then the step is skipped (weights untouched) and counted under ``key``."""
+        anyway): then the step is skipped (weights untouched) and counted under ``key``.
+        ``max_norm``: the gradient's norm is clipped to it before the step."""
         optimizer.zero_grad()
         if not bool(torch.isfinite(loss)):
             self.warn(f"{key}_nonfinite_loss")
@@ -298,6 +301,26 @@ class Learner:
             optimizer.zero_grad()
             self.warn(f"{key}_nonfinite_grad")
             return False
+        if max_norm is not None:
+            torch.nn.utils.clip_grad_norm_(grads, max_norm, foreach=True)
+        optimizer.step()
+        return True
+
+    def clipped_step(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor, key: str, clip: str,
+                     max_norm: float) -> bool:
+        """A gradient step with the gradient treated as ``clip`` says (a reward's ``reward_grad_clip``):
+        ``"none"`` is :meth:`finite_step`; ``"norm"`` the same with the gradient's norm clipped to
+        ``max_norm`` before the step; ``"nan_to_num"`` always steps, unclipped, each NaN entry of
+        the gradient 0 and +-inf +-1 (the PAGAR authors' ``clip_grad_value``), the steps whose
+        gradient was repaired counted under ``key``."""
+        if clip in ("none", "norm"):
+            return self.finite_step(optimizer, loss, key, max_norm=max_norm if clip == "norm" else None)
+        params = [p for group in optimizer.param_groups for p in group["params"]]
+        optimizer.zero_grad()
+        loss.backward()
+        if not all(bool(torch.isfinite(p.grad).all()) for p in params if p.grad is not None):
+            self.warn(f"{key}_nonfinite_grad_replaced")
+        clip_gradients(params, clip, max_norm)
         optimizer.step()
         return True
 

@@ -22,11 +22,12 @@ from typing import Any, ClassVar
 import torch
 from gymnasium import spaces
 
-from pagar_bench.algorithms.adversarial import AdversarialConfig, make_irl, reward_steps
+from pagar_bench.algorithms.adversarial import DUAL_UPDATES, AdversarialConfig, make_irl, reward_stepper, reward_steps
 from pagar_bench.algorithms.agent import PPOAgent
 from pagar_bench.algorithms.f_irl import make_firl_objective
 from pagar_bench.algorithms.learner import Learner, adam
-from pagar_bench.algorithms.rollout import Rollout, evaluate_policy, score
+from pagar_bench.algorithms.rollout import Rollout, evaluate_policy
+from pagar_bench.errors import PagarBenchError
 from pagar_bench.reward import LearnedReward
 from pagar_bench.tasks import spec
 from pagar_bench.tasks.spec import TaskSpec
@@ -34,6 +35,20 @@ from pagar_bench.validation import setting
 
 POLICY_REWARDS = ("discriminator", "corrected", "log-pi-A")
 IRL_OBJECTIVES = ("gail", "vail", "firl")
+#: the reward's regret loss: R_P and R_A (terms 1 and 2), or with the authors' windowed terms 3 and 4
+PAIR_TERMS = ("1+2", "1+2+3+4")
+#: how the regret pairs rewards with importance weights: sample by sample, or each reward with
+#: every weight (the N x N outer product the authors' code computes)
+PAIR_BROADCASTS = ("per_sample", "outer")
+#: the r inside the regret: the reward, or the reward plus the other policy's log-prob (the authors')
+REGRET_REWARDS = ("discriminator", "log-pi")
+#: the policies the regret's ratios, log-probs and alpha are read from: as they are when the reward
+#: steps, or as they collected the rollouts (the same unless the reward steps last)
+REGRET_POLICIES = ("current", "collection")
+#: log 1e-6, the authors' floor under the protagonist's reward and PAGAR-VAIL's regret reward on B_A
+LOG_FLOOR = math.log(1e-6)
+#: |log c| without bounds stays under this (exp stays a finite float64)
+LOG_C_LIMIT = 700.0
 
 
 @dataclass
@@ -51,14 +66,30 @@ class PAGARConfig(AdversarialConfig):
     off_policy_dual_clip: float = setting(3.0, low=0.0, high=1e6)  # bound on its negative-advantage surrogate (0: none)
     off_policy_entropy: bool = True  # that term pays the entropy bonus too
     regret_clamp: bool = True  # the regret reads the clamped rewards
-    reward_first: bool = True  # the reward step comes before the rollouts are scored, as in our GAIL
     regret_slack_grad: bool = False  # let the slack C alpha^2 max|r| move the reward
     policy_reward: str = setting("corrected", choices=POLICY_REWARDS)  # what PPO maximises
+    # the authors' MiniGrid code as settings (docs/algorithms/pagar.md, "The authors' protocol as settings")
+    multiplier_bounds: bool = True  # False: c moves without the bounds [c_min, c_max]
+    multiplier_update: str = setting("after_step", choices=DUAL_UPDATES)  # c moves on a step's J_IRL after / before it
+    pair_terms: str = setting("1+2", choices=PAIR_TERMS)  # the terms of the reward's regret loss
+    pair_broadcast: str = setting("per_sample", choices=PAIR_BROADCASTS)  # "outer": every reward with every weight
+    regret_reward: str = setting("discriminator", choices=REGRET_REWARDS)  # the r inside the regret
+    regret_floor: bool = False  # r on B_A floored at log 1e-6 (PAGAR-VAIL's code)
+    alpha_per_batch: bool = False  # alpha of B_P's states in R_P, of B_A's in R_A (not one over both)
+    ratio_clamp: bool = True  # the regret's importance ratios clamped to [0, ratio_clip]
+    regret_policies: str = setting("current", choices=REGRET_POLICIES)  # whose log-probs the regret reads
+    protagonist_reward_floor: bool = False  # r + log pi_A floored at log 1e-6 in the protagonist's reward
+    off_policy_same_indices: bool = False  # B_A's minibatches take B_P's (step, env) positions
+    antagonist_stream: str = setting("own", choices=("own", "same"))  # the antagonist's envs' episode seeds
 
     # fields added after runs were recorded, and the value those runs had (what the sweep
     # compares a record without the field against: pagar_bench.protocol.learner_diff)
-    ADDED_FIELDS: ClassVar[dict[str, Any]] = {"off_policy_entropy": True, "regret_clamp": True,
-                                              "reward_first": False}
+    ADDED_FIELDS: ClassVar[dict[str, Any]] = {
+        **AdversarialConfig.ADDED_FIELDS, "off_policy_entropy": True, "regret_clamp": True, "reward_first": False,
+        "multiplier_bounds": True, "multiplier_update": "after_step", "pair_terms": "1+2",
+        "pair_broadcast": "per_sample", "regret_reward": "discriminator", "regret_floor": False,
+        "alpha_per_batch": False, "ratio_clamp": True, "regret_policies": "current",
+        "protagonist_reward_floor": False, "off_policy_same_indices": False, "antagonist_stream": "own"}
 
     @classmethod
     def for_task(cls, task: TaskSpec, **overrides: Any) -> "PAGARConfig":
@@ -83,24 +114,60 @@ def policy_distance(dist_p: torch.Tensor, dist_a: torch.Tensor, discrete: bool) 
 
 
 def regret_estimate(r_p: torch.Tensor, r_a: torch.Tensor, ratio_ap: torch.Tensor, ratio_pa: torch.Tensor,
-                    alpha: torch.Tensor, gamma: float, slack_grad: bool = False) -> tuple[torch.Tensor, dict[str, float]]:
+                    alpha: torch.Tensor, gamma: float, slack_grad: bool = False,
+                    alpha_a: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
     """Regret_hat = R_P + R_A from both sample sets (TRPO-style bounds).
 
     R_P = E_P[(pi_A/pi_P) r] - E_P[r] - C alpha^2 max|r|   (lower bound, from B_P)
     R_A = E_A[r] - E_A[(pi_P/pi_A) r] + C alpha^2 max|r|   (upper bound, from B_A)
     with C = 4 gamma / (1 - gamma); ratios and alpha are detached: only r moves. Unless
     ``slack_grad``, the slack terms C alpha^2 max|r| enter the value but not the gradient.
+    ``alpha_a``: R_A's own alpha (``alpha`` is then R_P's). The rewards and ratios may be any
+    shapes that broadcast (the authors' N x N outer product: r ``(N, N)``, ratios ``(1, N)``);
+    the means and maxima run over every entry.
     """
     c = 4.0 * gamma / (1.0 - gamma)
     penalty = c * alpha.detach() ** 2
+    penalty_a = penalty if alpha_a is None else c * alpha_a.detach() ** 2
     max_p, max_a = r_p.abs().max(), r_a.abs().max()
     if not slack_grad:
         max_p, max_a = max_p.detach(), max_a.detach()
     r_lower = (ratio_ap.detach() * r_p).mean() - r_p.mean() - penalty * max_p
-    r_upper = r_a.mean() - (ratio_pa.detach() * r_a).mean() + penalty * max_a
+    r_upper = r_a.mean() - (ratio_pa.detach() * r_a).mean() + penalty_a * max_a
     regret = r_lower + r_upper
     return regret, {"regret": regret.item(), "regret_lower": r_lower.item(), "regret_upper": r_upper.item(),
-                    "alpha": float(alpha)}
+                    "alpha": float(alpha), **({"alpha_antagonist": float(alpha_a)} if alpha_a is not None else {})}
+
+
+def _finite_mean(x: torch.Tensor) -> torch.Tensor:
+    return x[torch.isfinite(x)].mean()
+
+
+def window_terms(r_p: torch.Tensor, r_a: torch.Tensor, own_logp_p: torch.Tensor, own_logp_a: torch.Tensor,
+                 clip: float) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
+    """The authors' third and fourth pair losses (their pgail.py), with w = exp(r) / pi (an
+    estimate of pi_E / pi under the optimal discriminator when r is g + the other policy's log-prob):
+
+        l3 = -sum(r_A w_3 1[w_3 in 1 +- clip]) / sum(1[...]) + E_P[r],  w_3 = exp(r_A) / pi_A(a|s) on B_A
+        l4 = +sum(r_P w_4 1[w_4 in 1 +- clip]) / sum(1[...]) - E_A[r],  w_4 = exp(r_P) / pi_P(a|s) on B_P
+
+    w keeps its gradient (only the window's indicator is detached); samples outside the
+    window are dropped, not clipped; non-finite entries are left out of every sum and mean.
+    ``own_logp_*``: each batch's log-probs under the policy that collected it, shaped to
+    broadcast with the rewards. A term with no sample in its window is NaN (0/0): the caller
+    leaves it out. Returns (l3, l4, stats)."""
+    def windowed(r: torch.Tensor, own_logp: torch.Tensor) -> tuple[torch.Tensor, int]:
+        w = torch.exp(r - own_logp.detach())
+        inside = ((w <= 1.0 + clip) & (w >= 1.0 - clip)).float().detach()
+        product = r * w * inside
+        finite = torch.isfinite(product)
+        return product[finite].sum() / inside[finite].sum(), int(inside.sum())
+
+    sum_a, in_a = windowed(r_a, own_logp_a)
+    sum_p, in_p = windowed(r_p, own_logp_p)
+    l3 = -sum_a + _finite_mean(r_p)
+    l4 = sum_p - _finite_mean(r_a)
+    return l3, l4, {"pair_window_antagonist": in_a, "pair_window_protagonist": in_p}
 
 
 class PAGAR(Learner):
@@ -133,16 +200,20 @@ class PAGAR(Learner):
 
     def _build(self) -> None:
         c = self.config
+        if c.log_pi_reward:
+            raise PagarBenchError("log_pi_reward is GAIL's and VAIL's; PAGAR's policies' rewards are policy_reward's")
         self.algo = f"pagar-{c.irl}"  # type: ignore[misc]
         self.protagonist = PPOAgent(self.task, c, self.seed, stream=0, warn=self.warn)
-        self.antagonist = PPOAgent(self.task, c, self.seed, stream=1, weight_seed=self.seed + 1, warn=self.warn)
+        # antagonist_stream="same": its envs replay the protagonist's episode seeds (the authors')
+        self.antagonist = PPOAgent(self.task, c, self.seed, stream=1 if c.antagonist_stream == "own" else 0,
+                                   weight_seed=self.seed + 1, warn=self.warn)
         spaces_ = (self.protagonist.venv.observation_space, self.protagonist.venv.action_space)
         if c.irl == "firl":
             self.irl = make_firl_objective(spaces_, c, self.algo, self.task.id)
         else:
             self.irl = make_irl(c.irl, spaces_, c, self.algo, self.task.id)
         self.reward_optimizer = adam(self.irl.reward.parameters(), lr=c.reward_lr)
-        self.log_c = math.log(c.multiplier) if not c.adaptive else \
+        self.log_c = math.log(c.multiplier) if not (c.adaptive and c.multiplier_bounds) else \
             min(math.log(c.c_max), max(math.log(c.c_min), math.log(c.multiplier)))
 
     @property
@@ -154,31 +225,38 @@ class PAGAR(Learner):
         # 1. roll out pi_P, then pi_A, under the current reward
         roll_p = self.protagonist.collect()
         roll_a = self.antagonist.collect()
+        regret_inputs = None
         if c.reward_first:  # GAIL's order: the reward learns from these rollouts, then scores them
             stats = self._reward_update(roll_p, roll_a)
-        rewards_p = raw_p = score(self.irl.reward, roll_p)
-        rewards_a = score(self.irl.reward, roll_a)
+        elif c.regret_policies == "collection":  # the reward steps last, on the policies as they collected
+            regret_inputs = self._regret_inputs(roll_p, roll_a)
+        rewards_p = raw_p = self.irl.policy_rewards(roll_p.transitions(), clamp=c.reward_clamp)
+        rewards_a = self.irl.policy_rewards(roll_a.transitions(), clamp=c.reward_clamp)
         if c.policy_reward != "discriminator":
             # D = rho_A / (rho_A + rho_E), so log((1 - D)/D) + log pi_A estimates log pi_E(a|s); the
             # log-probs are the policies' as they collected (pi_A on B_P: before its update)
-            bound = self.irl.reward.bounded
+            bound = self.irl.reward.bounded if c.reward_clamp else self.irl.reward.finite
             logp_a_on_p = self.antagonist.log_probs(roll_p)
+            estimate = rewards_p + logp_a_on_p
+            if c.protagonist_reward_floor:  # the authors' clamp of pi_A (1 - D) / D at 1e-6, before the log
+                estimate = estimate.clamp(min=LOG_FLOOR)
             if c.policy_reward == "corrected":  # r_P = r + log pi_A - log pi_P (~ log pi_E/pi_P); r_A = r
-                rewards_p = bound(rewards_p + logp_a_on_p - roll_p.flat("log_probs"))
+                rewards_p = bound(estimate - roll_p.flat("log_probs"))
             else:  # "log-pi-A": r + log pi_A for both
-                rewards_p = bound(rewards_p + logp_a_on_p)
+                rewards_p = bound(estimate)
                 rewards_a = bound(rewards_a + roll_a.flat("log_probs"))
         self.protagonist.compute_advantages(roll_p, rewards_p, c.normalize_reward)
         self.antagonist.compute_advantages(roll_a, rewards_a, c.normalize_reward)
         # 2. protagonist: PPO on B_P + off-policy clipped term on B_A (ratio pi_P / pi_A)
         batches = [(roll_p, True)] + ([(roll_a, False)] if c.off_policy_term else [])
         ppo_p = self.protagonist.update(batches, self.generator, dual_clip=c.off_policy_dual_clip or None,
-                                        off_policy_entropy=c.off_policy_entropy)
+                                        off_policy_entropy=c.off_policy_entropy,
+                                        same_indices=c.off_policy_same_indices)
         # 3. antagonist: PPO on B_A
         ppo_a = self.antagonist.update([(roll_a, True)], self.generator)
         # 4. reward: J_IRL + c * (-Regret_hat) over B_E, B_A, B_P; then the multiplier
         if not c.reward_first:
-            stats = self._reward_update(roll_p, roll_a)
+            stats = self._reward_update(roll_p, roll_a, regret_inputs)
         metrics = {f"reward/{k}": v for k, v in stats.items()}
         metrics.update({f"protagonist/{k}": v for k, v in ppo_p.items()})
         metrics.update({f"antagonist/{k}": v for k, v in ppo_a.items()})
@@ -188,43 +266,98 @@ class PAGAR(Learner):
         metrics.update({k.replace("train/", "train_antagonist/"): v for k, v in self.antagonist.stats.drain().items()})
         return metrics
 
-    def _reward_update(self, roll_p: Rollout, roll_a: Rollout) -> dict[str, float]:
+    @torch.no_grad()
+    def _regret_inputs(self, roll_p: Rollout, roll_a: Rollout) -> tuple[torch.Tensor, ...]:
+        """Each current policy once over B_P and B_A (concatenated): its log-probabilities of the
+        taken actions (for pi_A/pi_P on B_P and pi_P/pi_A on B_A) and its action distributions
+        (for alpha): ``(logp_p, logp_a, dist_p, dist_a)``."""
+        batch_p, batch_a = roll_p.transitions(), roll_a.transitions()
+        obs = torch.cat([batch_p["obs"], batch_a["obs"]])
+        acts = torch.cat([batch_p["actions"], batch_a["actions"]])
+        _, logp_p, _, dist_p = evaluate_policy(self.protagonist.policy, obs, acts)
+        _, logp_a, _, dist_a = evaluate_policy(self.antagonist.policy, obs, acts)
+        return logp_p, logp_a, dist_p, dist_a
+
+    def _move_multiplier(self, irl_loss: float) -> None:
+        """c <- c * exp(delta - J_IRL): more regret weight while J_IRL is under delta; within
+        [c_min, c_max] unless ``multiplier_bounds=False``. A NaN J_IRL does not move c."""
+        c = self.config
+        if not math.isfinite(irl_loss):
+            self.warn("multiplier_update_skipped")
+        elif c.adaptive and c.multiplier_bounds:
+            self.log_c = min(math.log(c.c_max), max(math.log(c.c_min), self.log_c + c.delta - irl_loss))
+        elif c.adaptive:
+            log_c = self.log_c + c.delta - irl_loss
+            if abs(log_c) > LOG_C_LIMIT:  # exp(log c) would leave float64
+                self.warn("multiplier_at_float_limit")
+            self.log_c = max(-LOG_C_LIMIT, min(LOG_C_LIMIT, log_c))
+
+    def _reward_update(self, roll_p: Rollout, roll_a: Rollout,
+                       regret_inputs: tuple[torch.Tensor, ...] | None = None) -> dict[str, float]:
         c = self.config
         batch_p, batch_a = roll_p.transitions(), roll_a.transitions()
-        pol_p, pol_a = self.protagonist.policy, self.antagonist.policy
+        logp_p, logp_a, dist_p, dist_a = regret_inputs or self._regret_inputs(roll_p, roll_a)
+        n_p = batch_p["obs"].shape[0]
+        discrete = isinstance(self.protagonist.policy.action_space, spaces.Discrete)
         with torch.no_grad():
-            # each current policy once over B_P and B_A: its log-probabilities of the taken
-            # actions (for pi_A/pi_P on B_P and pi_P/pi_A on B_A) and its action distributions
-            # (for alpha)
-            obs = torch.cat([batch_p["obs"], batch_a["obs"]])
-            acts = torch.cat([batch_p["actions"], batch_a["actions"]])
-            n_p = batch_p["obs"].shape[0]
-            _, logp_p, _, dist_p = evaluate_policy(pol_p, obs, acts)
-            _, logp_a, _, dist_a = evaluate_policy(pol_a, obs, acts)
-            ratio_ap = (logp_a[:n_p] - logp_p[:n_p]).exp().clamp(0, c.ratio_clip)
-            ratio_pa = (logp_p[n_p:] - logp_a[n_p:]).exp().clamp(0, c.ratio_clip)
-            alpha = policy_distance(dist_p, dist_a, isinstance(pol_p.action_space, spaces.Discrete))
+            ratio_ap = (logp_a[:n_p] - logp_p[:n_p]).exp()
+            ratio_pa = (logp_p[n_p:] - logp_a[n_p:]).exp()
+            if c.ratio_clamp:
+                ratio_ap, ratio_pa = ratio_ap.clamp(0, c.ratio_clip), ratio_pa.clamp(0, c.ratio_clip)
+            if c.alpha_per_batch:  # R_P's alpha over B_P's states, R_A's over B_A's
+                alpha = policy_distance(dist_p[:n_p], dist_a[:n_p], discrete)
+                alpha_a = policy_distance(dist_p[n_p:], dist_a[n_p:], discrete)
+            else:
+                alpha, alpha_a = policy_distance(dist_p, dist_a, discrete), None
         # the reward of B_A is read off the J_IRL pass unless J_IRL sees a subsample of it
         subsampled = bool(c.reward_batch) and c.reward_batch < batch_a["obs"].shape[0]
         extra_batches = (batch_p, batch_a) if subsampled else (batch_p,)
+        outer = c.pair_broadcast == "outer"
 
-        def neg_regret(r_agent: torch.Tensor, r_extra: list[torch.Tensor]):
+        def paired(r: torch.Tensor, logp: torch.Tensor) -> torch.Tensor:
+            """r + log pi as the authors' code pairs them: sample by sample, or (outer) r_i + log pi_j."""
+            return r[:, None] + logp[None, :] if outer else r + logp
+
+        def weights(x: torch.Tensor) -> torch.Tensor:
+            return x[None, :] if outer else x
+
+        def neg_regret(r_agent: torch.Tensor, r_extra: list[torch.Tensor], irl_stats: dict[str, float]):
+            if c.multiplier_update == "before_step":  # c moves on this step's J_IRL, and this step uses it
+                self._move_multiplier(irl_stats["irl_loss"])
             r_p = r_extra[0]
             r_a = r_extra[1] if subsampled else r_agent
-            regret, regret_stats = regret_estimate(r_p, r_a, ratio_ap, ratio_pa, alpha, c.gamma, c.regret_slack_grad)
-            return -self.multiplier * regret, regret_stats
+            if c.regret_reward == "log-pi":  # r1 = g + log pi_A on B_P, r2 = g + log pi_P on B_A
+                r_p, r_a = paired(r_p, logp_a[:n_p]), paired(r_a, logp_p[n_p:])
+                if c.regret_floor:
+                    r_a = r_a.clamp(min=LOG_FLOOR)
+            elif outer:
+                r_p, r_a = r_p[:, None], r_a[:, None]
+            regret, regret_stats = regret_estimate(r_p, r_a, weights(ratio_ap), weights(ratio_pa), alpha, c.gamma,
+                                                   c.regret_slack_grad, alpha_a)
+            if c.pair_terms == "1+2":
+                return -self.multiplier * regret, regret_stats
+            # the authors' terms 3 and 4, each only where finite (an empty window is 0/0)
+            l3, l4, window_stats = window_terms(r_p, r_a, weights(logp_p[:n_p]), weights(logp_a[n_p:]), c.clip)
+            pair = -regret
+            for name, term in (("pair_loss3", l3), ("pair_loss4", l4)):
+                finite = bool(torch.isfinite(term))
+                regret_stats[name] = term.item() if finite else 0.0
+                if finite:
+                    pair = pair + term
+                else:
+                    self.warn(f"{name}_left_out")
+            return self.multiplier * pair, {**regret_stats, **window_stats}
 
         stats: dict[str, float] = {}
+        self.irl.start_iteration()
+        step = reward_stepper(self)
         for _ in range(c.reward_steps):
             # one step at a time so that c moves after each reward step, as the dual ascent says
             stats = reward_steps(self.irl, self.reward_optimizer, self.expert, batch_a, c, self.generator,
-                                 self.finite_step, steps=1, extra_loss=neg_regret, extra_batches=extra_batches,
+                                 step, steps=1, extra_loss=neg_regret, extra_batches=extra_batches,
                                  clamp_rewards=c.regret_clamp)
-            if not math.isfinite(stats["irl_loss"]):
-                self.warn("multiplier_update_skipped")  # a NaN J_IRL must not move c
-            elif c.adaptive:
-                # c <- c * exp(delta - J_IRL): more regret weight while J_IRL is under delta
-                self.log_c = min(math.log(c.c_max), max(math.log(c.c_min), self.log_c + c.delta - stats["irl_loss"]))
+            if c.multiplier_update == "after_step":
+                self._move_multiplier(stats["irl_loss"])
         stats["multiplier"] = self.multiplier
         return stats
 

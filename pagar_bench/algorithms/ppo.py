@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
 
 import torch
 from stable_baselines3 import PPO
@@ -22,6 +22,10 @@ from pagar_bench.algorithms.rollout import Rollout, evaluate_policy
 from pagar_bench.networks import policy_kwargs_for
 from pagar_bench.tasks.spec import TaskSpec
 from pagar_bench.validation import check_config, setting
+
+
+GRAD_CLIPS = ("norm", "nan_to_num")
+INITS = ("sb3", "torch-ac")
 
 
 @dataclass
@@ -40,6 +44,18 @@ class PPOConfig:
     clip: float = setting(0.2, low=0.0, high=1e6)
     max_grad_norm: float = setting(0.5, low=0.0)
     normalize_advantage: bool = False
+    # "norm": the gradient's norm clipped to max_grad_norm; "nan_to_num": not clipped, NaN
+    # entries 0 and +-inf +-1 (the PAGAR authors' clip_grad_value, which ignores its bound)
+    grad_clip: str = setting("norm", choices=GRAD_CLIPS)
+    clip_value_loss: float = setting(0.0, low=0.0, high=1e6)  # > 0: PPO2's clipped value loss, this range
+    bootstrap_timeouts: bool = True  # False: a time-out ends the return as a termination does
+    adam_eps: float = setting(1e-5, positive=True)  # the policy's Adam eps (SB3's; torch-ac's is 1e-8)
+    init: str = setting("sb3", choices=INITS)  # the policy's initial weights (docs/algorithms/ppo.md)
+
+    # fields added after runs were recorded, and the value those runs had (what the sweep
+    # compares a record without the field against: pagar_bench.protocol.learner_diff)
+    ADDED_FIELDS: ClassVar[dict[str, Any]] = {"grad_clip": "norm", "clip_value_loss": 0.0,
+                                              "bootstrap_timeouts": True, "adam_eps": 1e-5, "init": "sb3"}
 
     def __post_init__(self) -> None:
         check_config(self, type(self).__name__)  # every field against its declaration, at construction
@@ -65,7 +81,7 @@ def make_actor_critic(venv: VecEnv, config: PPOConfig, seed: int) -> PPO:
     and overwrite their training-range episode seeds.
     """
     torch.manual_seed(seed)
-    return PPO(
+    model = PPO(
         "MlpPolicy",
         venv,
         learning_rate=config.lr,
@@ -79,24 +95,59 @@ def make_actor_critic(venv: VecEnv, config: PPOConfig, seed: int) -> PPO:
         vf_coef=config.vf_coef,
         max_grad_norm=config.max_grad_norm,
         normalize_advantage=config.normalize_advantage,
-        # SB3's own Adam setting (eps 1e-5), with the fused kernel (one C++ pass over all parameters)
+        # SB3's own Adam setting (eps 1e-5 unless adam_eps), with the fused kernel (one C++ pass over all parameters)
         policy_kwargs={**policy_kwargs_for(venv.observation_space, "PPO"),
-                       "optimizer_kwargs": {"eps": 1e-5, "fused": True}},
+                       "optimizer_kwargs": {"eps": config.adam_eps, "fused": True}},
         device="cpu",
         verbose=0,
     )
+    if config.init == "torch-ac":
+        torch_ac_init(model.policy)
+    return model
 
 
-def compute_gae(rollout: Rollout, rewards: torch.Tensor, gamma: float, lam: float) -> None:
+@torch.no_grad()
+def torch_ac_init(module: torch.nn.Module) -> None:
+    """torch-ac's ``init_params`` (the PAGAR authors' MiniGrid networks), in place: every
+    Linear layer's weights drawn N(0, 1) with each row scaled to unit norm, its bias 0;
+    convolutions at PyTorch's default initialisation (torch-ac leaves them as built)."""
+    for m in module.modules():
+        if isinstance(m, torch.nn.Linear):
+            m.weight.normal_(0.0, 1.0)
+            m.weight.mul_(1.0 / m.weight.pow(2).sum(1, keepdim=True).sqrt())
+            if m.bias is not None:
+                m.bias.zero_()
+        elif isinstance(m, torch.nn.Conv2d):
+            m.reset_parameters()
+
+
+def clip_gradients(parameters: Sequence[torch.nn.Parameter], mode: str, max_norm: float) -> None:
+    """A policy's or a discriminator's gradients before its step: ``"norm"`` clips their joint
+    norm to ``max_norm``; ``"nan_to_num"`` clips nothing and replaces each NaN entry by 0,
+    +inf by 1 and -inf by -1 (what the PAGAR authors' ``clip_grad_value`` does)."""
+    if mode == "norm":
+        torch.nn.utils.clip_grad_norm_(parameters, max_norm, foreach=True)
+    elif mode == "nan_to_num":
+        for p in parameters:
+            if p.grad is not None:
+                torch.nan_to_num_(p.grad, nan=0.0, posinf=1.0, neginf=-1.0)
+    else:
+        raise ValueError(mode)
+
+
+def compute_gae(rollout: Rollout, rewards: torch.Tensor, gamma: float, lam: float,
+                bootstrap_timeouts: bool = True) -> None:
     """Generalised advantage estimation, in place.
 
     delta_t = r_t + gamma * (1 - terminated_t) * V(s'_t) - V(s_t), where s'_t is the true next
-    state (a time-out bootstraps from the value of its final observation); the recursion
+    state (a time-out bootstraps from the value of its final observation, unless
+    ``bootstrap_timeouts=False``: then it ends the return as a termination does); the recursion
     A_t = delta_t + gamma * lam * (1 - done_t) * A_{t+1} stops at every episode end.
     """
     rewards = rewards.reshape(rollout.n_steps, rollout.n_envs).float()
-    not_term = 1.0 - rollout.terminated.float()
-    not_done = 1.0 - (rollout.terminated | rollout.truncated).float()
+    done = rollout.terminated | rollout.truncated
+    not_term = 1.0 - (rollout.terminated if bootstrap_timeouts else done).float()
+    not_done = 1.0 - done.float()
     deltas = rewards + gamma * not_term * rollout.next_values - rollout.values
     adv = torch.zeros_like(deltas)
     last = torch.zeros(rollout.n_envs)
@@ -153,6 +204,7 @@ def ppo_update(
     generator: torch.Generator | None = None,
     dual_clip: float | None = None,
     off_policy_entropy: bool = True,
+    same_indices: bool = False,
 ) -> dict[str, float]:
     """Clipped PPO over ``rollouts``; each is ``(rollout, fit_value)``.
 
@@ -163,6 +215,11 @@ def ppo_update(
     of negative advantages on the samples of other policies (rollouts with
     ``fit_value=False``). ``off_policy_entropy=False`` leaves the entropy bonus out of those
     rollouts' terms, so the bonus is paid once, on the policy's own samples.
+    ``same_indices=True`` draws one permutation for all rollouts (of one size), so each
+    minibatch takes the same (step, env) positions of every rollout (the PAGAR authors'
+    code); otherwise each rollout gets its own. ``config.clip_value_loss`` > 0 clips the
+    value loss as PPO2 does; ``config.grad_clip`` says what happens to the gradient
+    (:func:`clip_gradients`).
     """
     flats = []
     for rollout, fit_value in rollouts:
@@ -170,13 +227,17 @@ def ppo_update(
         if config.normalize_advantage:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         flats.append((rollout.flat("obs"), rollout.flat("actions"), rollout.flat("log_probs"), adv,
-                      rollout.flat("returns"), fit_value))
+                      rollout.flat("returns"), fit_value, rollout.flat("values")))
     size = flats[0][0].shape[0]
     n_mb = max(1, size // config.minibatch_size)
     totals = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "approx_kl": 0.0, "clip_fraction": 0.0}
     count = 0
     for _ in range(config.epochs):
-        perms = [torch.randperm(f[0].shape[0], generator=generator) for f in flats]
+        if same_indices and len({f[0].shape[0] for f in flats}) == 1:
+            perm = torch.randperm(size, generator=generator)
+            perms = [perm for _ in flats]
+        else:
+            perms = [torch.randperm(f[0].shape[0], generator=generator) for f in flats]
         for m in range(n_mb):
             mbs = [perm[m * config.minibatch_size:(m + 1) * config.minibatch_size] for perm in perms]
             # every rollout's minibatch through the network in one pass, then split
@@ -186,7 +247,7 @@ def ppo_update(
             loss = torch.zeros(())
             offset = 0
             stats = []
-            for (_, _, old_logp, adv, ret, fit_value), mb in zip(flats, mbs):
+            for (_, _, old_logp, adv, ret, fit_value, old_values), mb in zip(flats, mbs):
                 part = slice(offset, offset + mb.shape[0])
                 offset += mb.shape[0]
                 values, logp, entropy = values_all[part], logp_all[part], entropy_all[part]
@@ -207,14 +268,19 @@ def ppo_update(
                 part_stats = [policy_loss, entropy_mean, ((ratio - 1) - log_ratio).mean(),
                               ((ratio - 1).abs() > config.clip).float().mean()]
                 if fit_value:
-                    value_loss = (ret[mb] - values).pow(2).mean()
+                    if config.clip_value_loss > 0:  # PPO2: max of the plain and the clipped error
+                        old = old_values[mb]
+                        clipped = old + (values - old).clamp(-config.clip_value_loss, config.clip_value_loss)
+                        value_loss = torch.max((values - ret[mb]).pow(2), (clipped - ret[mb]).pow(2)).mean()
+                    else:
+                        value_loss = (ret[mb] - values).pow(2).mean()
                     loss = loss + config.vf_coef * value_loss
                     part_stats.append(value_loss)
                 stats.append(part_stats)
                 count += 1
             policy.optimizer.zero_grad()
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(policy.parameters(), config.max_grad_norm, foreach=True)
+            clip_gradients(list(policy.parameters()), config.grad_clip, config.max_grad_norm)
             policy.optimizer.step()
             # one sync of the logged scalars per minibatch
             for part_stats in stats:

@@ -35,7 +35,10 @@ class StateActionReward(LearnedReward):
 
     With ``bottleneck=k`` (VAIL) the MLP outputs the mean and log-variance of a k-dim code
     z (:meth:`encode`) and a linear layer scores z (:meth:`discriminate`); the reward uses
-    the mean.
+    the mean. ``vail_head="categorical"`` (the PAGAR authors' VAIL) scores z with an
+    MLP(k -> 64 tanh -> n_actions) instead and D = softmax(.)[a], a categorical D over the
+    Discrete actions. ``action_encoding="index"`` feeds a Discrete action to the MLP as its
+    index, one float column (the authors' discriminators), not one-hot.
 
     Args:
         hidden: hidden sizes (default: 64 for MiniGrid views, 100, 100 for flat Boxes).
@@ -44,11 +47,15 @@ class StateActionReward(LearnedReward):
             trained under, saved in its card (``trained_transform``); ``transform`` is the
             reading it is served in now (:meth:`read_as`, or set it).
         bottleneck: VAIL's latent size, or ``None`` for GAIL.
+        vail_head: ``"linear"`` or ``"categorical"`` (see above; with a bottleneck only).
+        action_encoding: ``"one-hot"`` or ``"index"`` (Discrete actions; see above).
         **common: see :class:`LearnedReward`.
     """
 
     kind = "state-action"
     READINGS = TRANSFORMS
+    VAIL_HEADS = ("linear", "categorical")
+    ACTION_ENCODINGS = ("one-hot", "index")
 
     def __init__(
         self,
@@ -59,6 +66,8 @@ class StateActionReward(LearnedReward):
         activation: str = "tanh",
         transform: str = "log(1-D)-log(D)",
         bottleneck: int | None = None,
+        vail_head: str = "linear",
+        action_encoding: str = "one-hot",
         **common: Any,
     ):
         super().__init__(observation_space, action_space, **common)
@@ -68,10 +77,22 @@ class StateActionReward(LearnedReward):
         if bottleneck is not None and not (is_int(bottleneck) and bottleneck > 0):
             raise PagarBenchError(f"bottleneck must be a positive integer or None, got {bottleneck!r}")
         self.bottleneck = bottleneck
-        in_dim = self.feature_dim + self._action_dim()
+        self.vail_head = check_choice("vail_head", vail_head, self.VAIL_HEADS)
+        self.action_encoding = check_choice("action_encoding", action_encoding, self.ACTION_ENCODINGS)
+        discrete = isinstance(action_space, spaces.Discrete)
+        if self.vail_head == "categorical" and (bottleneck is None or not discrete):
+            raise PagarBenchError("vail_head='categorical' needs a bottleneck (VAIL) and Discrete actions")
+        if self.action_encoding == "index" and not discrete:
+            raise PagarBenchError("action_encoding='index' is for Discrete actions")
+        in_dim = self.feature_dim + (1 if self.action_encoding == "index" else self._action_dim())
         out_dim = 1 if bottleneck is None else 2 * bottleneck
         self.trunk = MLP(in_dim, self.hidden, out_dim, ACTIVATIONS[activation])
-        self.head = nn.Linear(bottleneck, 1) if bottleneck is not None else None
+        if bottleneck is None:
+            self.head = None
+        elif self.vail_head == "categorical":
+            self.head = MLP(bottleneck, (64,), int(action_space.n), nn.Tanh)
+        else:
+            self.head = nn.Linear(bottleneck, 1)
 
     def architecture(self) -> dict[str, Any]:
         return {
@@ -79,7 +100,17 @@ class StateActionReward(LearnedReward):
             "activation": self.activation,
             "transform": self.trained_transform,
             "bottleneck": self.bottleneck,
+            # only where set: the cards of the rewards made before they existed are as they were
+            **({"vail_head": self.vail_head} if self.vail_head != "linear" else {}),
+            **({"action_encoding": self.action_encoding} if self.action_encoding != "one-hot" else {}),
         }
+
+    def encode_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """The action features: :meth:`LearnedReward.encode_actions`, or a Discrete action's index
+        as one float column (``action_encoding="index"``)."""
+        if self.action_encoding == "index":
+            return self._action_index(actions).float().unsqueeze(1)
+        return super().encode_actions(actions)
 
     @property
     def reading(self) -> str:
@@ -95,19 +126,28 @@ class StateActionReward(LearnedReward):
         out = self.trunk(torch.cat([self.features(obs), self.encode_actions(actions)], 1))
         return out[:, : self.bottleneck], out[:, self.bottleneck :]
 
-    def discriminate(self, z: torch.Tensor) -> torch.Tensor:
-        """VAIL's discriminator on codes z: logits ``(batch,)``."""
+    def discriminate(self, z: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
+        """VAIL's discriminator on codes z: logits ``(batch,)``. The categorical head needs the
+        ``actions``: D = softmax(h)[a], so logit = log D - log(1 - D) = h_a - logsumexp_{b != a} h_b."""
         if self.head is None:
             raise PagarBenchError(
                 "discriminate: this discriminator has no bottleneck (build it with bottleneck=k for VAIL)"
             )
-        return self.head(z).squeeze(-1)
+        if self.vail_head == "linear":
+            return self.head(z).squeeze(-1)
+        if actions is None:
+            raise PagarBenchError("discriminate: the categorical head scores the action taken: pass actions")
+        h = self.head(z)
+        index = self._action_index(actions)[:, None]
+        own = h.gather(1, index).squeeze(1)
+        others = torch.logsumexp(h.scatter(1, index, float("-inf")), dim=1)
+        return own - others
 
     def logits(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Discriminator logits ``(batch,)``, sigmoid(logit) = P(agent); VAIL uses the code's mean."""
         if self.bottleneck is not None:
             mean, _ = self.encode(obs, actions)
-            return self.discriminate(mean)
+            return self.discriminate(mean, actions)
         return self.trunk(torch.cat([self.features(obs), self.encode_actions(actions)], 1)).squeeze(-1)
 
     def raw_reward(self, obs, actions, next_obs, terminated):
