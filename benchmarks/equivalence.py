@@ -72,10 +72,10 @@ def one_run(algo: str, task: str, overrides: dict, queue) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         record = training.train(run, Path(tmp) / "run", tensorboard=False)
         files = _digest_files(Path(tmp) / "run")
+        learner_json = json.loads((Path(tmp) / "run" / LEARNER_JSON).read_text())
     learner = record.pop("_learner")
     comparable = {k: v for k, v in record.items() if k not in MACHINE_FIELDS}
     comparable["curve"] = [{k: v for k, v in p.items() if k != "wall_time_s"} for p in record["curve"]]
-        learner_json = json.loads((Path(tmp) / "run" / LEARNER_JSON).read_text())
     files.pop("run.json", None)  # holds the wall times; its content is compared above
     queue.put({"algo": algo, "task": task, "overrides": overrides, "record": json.loads(json.dumps(comparable)),
                "weights": weights_digest(learner), "files": files, "learner_json": learner_json})
