@@ -16,6 +16,7 @@ from typing import Sequence
 from pagar_bench import __version__, demos
 from pagar_bench.acceptance import evaluate
 from pagar_bench.algorithms import ALGORITHMS, learner_class
+from pagar_bench.algorithms.protocols import PROTOCOLS
 from pagar_bench.demos import QUALITIES
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.files import parse_json_limited
@@ -145,7 +146,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     if args.resume:
         given = [flag for flag, value in (("--algo", args.algo), ("--task", args.task), ("--out", args.out),
-                                          ("--set", args.set)) if value]
+                                          ("--set", args.set), ("--protocol", args.protocol),
+                                          ("--train-curve", args.train_curve)) if value]
         if given:
             raise PagarBenchError(f"--resume DIR takes the run's settings from DIR; drop {', '.join(given)}")
         record = resume(args.resume, progress=not args.no_progress)
@@ -157,7 +159,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
                         demo_task=args.demo_task, demo_seed=args.demo_seed, frames=args.frames, seed=args.seed,
                         eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                         final_eval_episodes=args.final_eval_episodes, eval_deterministic=args.eval_deterministic,
-                        overrides=_parse_overrides(args.set or [], args.algo), checkpoint_every=args.checkpoint_every)
+                        overrides=_parse_overrides(args.set or [], args.algo), checkpoint_every=args.checkpoint_every,
+                        protocol=args.protocol or "ours", train_curve=args.train_curve)
         record = train(run, args.out, progress=not args.no_progress)
     final = record["final"]
     verdict = "acceptable" if final["acceptable"] else "not acceptable"
@@ -207,7 +210,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         demos=parse_int_list(args.demos, "--demos") if args.demos else None,
         seeds=parse_int_list(args.seeds, "--seeds") if args.seeds else None, frames=args.frames,
         checkpoints=args.checkpoints, eval_episodes=args.eval_episodes, final_eval_episodes=args.final_eval_episodes,
-        demo_quality=args.demo_quality, demo_task=args.demo_task,
+        demo_quality=args.demo_quality, demo_task=args.demo_task, protocol=args.protocol,
         overrides=_typed_overrides(args.set or [], algos or (suite(args.suite).algos if args.suite else [])),
         backend=args.backend, workers=args.workers, ray_address=args.ray_address, artifacts=not args.no_artifacts,
         publish_to=args.publish_to)
@@ -345,6 +348,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frames between resumable checkpoints in OUT/checkpoint/ (default: every evaluation; 0: none)")
     p.add_argument("--resume", metavar="DIR",
                    help="continue the killed run in DIR from its last checkpoint to its final frame count")
+    p.add_argument("--protocol", choices=list(PROTOCOLS),
+                   help="the learner settings to start from (default ours, the learners' defaults; authors: the "
+                        "PAGAR authors' MiniGrid code as settings); --set goes on top")
+    p.add_argument("--train-curve", action="store_true",
+                   help="record the training episodes' return at every iteration (train_curve: the paper's plot)")
     p.add_argument("--set", action="append", metavar="FIELD=VALUE",
                    help="override a field of the learner's config (repeatable), e.g. --set lr=3e-4")
     p.add_argument("--out", help="run directory (run.json, learner/, reward/, tb/)")
@@ -401,6 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demo-quality", choices=QUALITIES, default="optimal", help="demonstration quality")
     p.add_argument("--demo-task", help="transfer: every task learns from this task's demonstrations "
                                        "(default: the suite's, else each task's own)")
+    p.add_argument("--protocol", choices=list(PROTOCOLS),
+                   help="the learner settings every run starts from (default: the suite's, else ours); --set goes "
+                        "on top (a protocol other than the suite's puts the runs on another board)")
     p.add_argument("--set", action="append", metavar="FIELD=VALUE",
                    help="learner option for every algorithm that has it (repeatable)")
     p.add_argument("--results", required=True, help="results folder (runs/, artifacts/, failures/)")

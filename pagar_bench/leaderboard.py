@@ -185,6 +185,16 @@ def _claim_row(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any
             **({"verdicts": v} if enough else {})}
 
 
+def check_claim(claim: Any, by_algo: Mapping[str, Mapping[str, list[dict[str, Any]]]], tasks: Sequence[str], *,
+                reps: int = IMPROVEMENT_REPS, seed: int = 0) -> dict[str, Any]:
+    """One claim (a :class:`~pagar_bench.tasks.suites.Claim`, of a suite or not) over ``tasks``,
+    every one of which both its algorithms have runs of in ``by_algo`` (algorithm -> task ->
+    runs), read as :func:`check_claims` reads a suite's: P(candidate > baseline) with its 95%
+    CI on the final success (``final``), on the area under the success curve (``area``), and
+    at equal protagonist frames (``matched``, ``matched_area``)."""
+    return _claim_row(claim, by_algo, tasks, reps=reps, seed=seed)
+
+
 # the readings the "most of all with 1 demonstration" contrast is made on
 CONTRAST_READINGS = ("final", "area", "matched_area")
 
@@ -535,8 +545,47 @@ def analyse_board(key: tuple[str, int, str], records: Sequence[dict[str, Any]], 
         "task_curves": task_curves,
         # only where runs were measured: a board without is as it was before the metric
         **({"transfer_runs": measured} if measured else {}),
+        # only where runs recorded their training returns: a board without is as it was before
+        **({"paper_curves": paper} if (paper := paper_curves(suite, records)) else {}),
         **({"transfer_claims": transferred} if transferred else {}),
     }
+
+
+#: the authors' plot script: a rolling window of 30 updates (mean, and the band: mean +- std)
+PAPER_WINDOW = 30
+#: the seed the authors' runs had (their train.py's default; run.sh passes none)
+PAPER_SEED = 1
+
+
+def rolling(values: Sequence[float], window: int = PAPER_WINDOW) -> tuple[list[float], list[float | None]]:
+    """pandas' ``rolling(window, min_periods=1)``: the mean and the standard deviation (ddof 1;
+    None where the window holds one value) of the last ``window`` values at each point."""
+    x = np.asarray(values, dtype=float)
+    means, stds = [], []
+    for i in range(len(x)):
+        w = x[max(0, i - window + 1):i + 1]
+        means.append(round(float(w.mean()), 6))
+        stds.append(round(float(w.std(ddof=1)), 6) if len(w) > 1 else None)
+    return means, stds
+
+
+def paper_curves(suite: str, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The data of the paper's own plot of a board (the authors' ``minigrid/plots/draw.py``), for
+    a suite with ``paper_plot``: per task and algorithm one run (seed :data:`PAPER_SEED` where it
+    ran, else the lowest seed with a ``train_curve``), x the policy's own frames (PAGAR: the
+    protagonist's), y the training episodes' return at each iteration, cut at the suite's frames
+    for the task, smoothed by :func:`rolling`; ``{}`` when no run recorded a ``train_curve``."""
+    cut = SUITES[suite].paper_plot if suite in SUITES else {}
+    out: dict[str, Any] = {}
+    for task, upto in sorted(cut.items()):
+        by_algo = _by_algo(r for r in records if r["task"] == task and r.get("train_curve"))
+        for algo, runs in sorted(by_algo.items()):
+            chosen = min(runs[task], key=lambda r: (r["seed"] != PAPER_SEED, r["seed"]))
+            points = [p for p in chosen["train_curve"] if p[0] <= upto]
+            mean, std = rolling([p[1] for p in points])
+            out.setdefault(task, {})[algo] = {"seed": chosen["seed"], "up_to_frames": upto,
+                                              "frames": [p[0] for p in points], "mean": mean, "std": std}
+    return out
 
 
 def analyse(records: Sequence[dict[str, Any]], *, reps: int | None = None, seed: int = 0) -> list[dict[str, Any]]:

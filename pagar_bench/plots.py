@@ -190,11 +190,45 @@ def plot_improvement(board: dict[str, Any], path: Path) -> None:
     _save(fig, path)
 
 
+def plot_paper(board: dict[str, Any], path: Path) -> None:
+    """The paper's own plot (the authors' ``minigrid/plots/draw.py``): one panel per task, one run
+    of each algorithm, its training episodes' return at each update against the policy's own
+    frames (PAGAR: the protagonist's), a rolling mean over 30 updates with the rolling standard
+    deviation as the band, cut at the paper's update count."""
+    import matplotlib.pyplot as plt
+
+    curves = board["paper_curves"]
+    tasks = list(curves)
+    colors = _colors(board)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(0.4 + 4.3 * len(tasks), 3.6), squeeze=False)
+    fmt = _frames_axis()
+    for ax, task in zip(axes[0], tasks):
+        for algo, d in sorted(curves[task].items()):
+            xs, mean = d["frames"], d["mean"]
+            low = [m - s if s is not None else float("nan") for m, s in zip(mean, d["std"])]
+            high = [m + s if s is not None else float("nan") for m, s in zip(mean, d["std"])]
+            color = colors.get(algo, "C0")
+            ax.plot(xs, mean, color=color, label=_label(f"{algo} (seed {d['seed']})"))
+            ax.fill_between(xs, low, high, color=color, alpha=0.2, linewidth=0)
+        ax.set_title(_label(short_task(task), 60))
+        ax.xaxis.set_major_formatter(fmt)
+        ax.set_xlabel("frames (the policy's own; PAGAR: the protagonist's)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    axes[0][0].set_ylabel("average return per episode (training)")
+    fig.suptitle(_fit(fig, _label(board["title"], 80) + ": the paper's plot (one run each; rolling mean and std "
+                                                         "over 30 updates)"), fontsize=10)
+    fig.tight_layout()
+    _save(fig, path)
+
+
 PLOTS = (("intervals", "Interval estimates", plot_intervals),
          ("profiles", "Performance profiles", plot_profiles),
          ("sample-efficiency", "Sample efficiency", plot_sample_efficiency),
          ("tasks", "Each task against protagonist frames", plot_task_curves),
-         ("improvement", "Probability of improvement", plot_improvement))
+         ("improvement", "Probability of improvement", plot_improvement),
+         ("paper", "The paper's plot: one run's training return per update (rolling 30), against its policy's frames",
+          plot_paper))
 
 
 def board_slug(board: dict[str, Any]) -> str:
@@ -208,6 +242,10 @@ def board_plots(board: dict[str, Any]) -> list[tuple[str, str]]:
     out = []
     for kind, caption, _ in PLOTS:
         if kind == "improvement" and len(board["entries"]) < 2:
+            continue
+        if kind == "paper":  # a board of runs with training curves and a cut (suites.Suite.paper_plot)
+            if board.get("paper_curves"):
+                out.append((f"plots/{board_slug(board)}-{kind}.png", caption))
             continue
         if not board["entries"]:
             continue

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from pagar_bench.algorithms import ALGORITHMS, learner_class
+from pagar_bench.algorithms.protocols import protocol_overrides
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.records import cell_name
 from pagar_bench.tasks import spec
@@ -67,6 +68,7 @@ class SweepConfig:
     eval_deterministic: bool | None = None
     demo_quality: str = "optimal"
     demo_task: str | None = None  # transfer: every task learns from this task's demonstrations
+    protocol: str | None = None  # the learners' settings before the overrides (protocols.PROTOCOLS; None: the suite's)
     overrides: dict[str, Any] = field(default_factory=dict)
     backend: str = "local"
     workers: int | None = None
@@ -121,6 +123,8 @@ def grid(config: SweepConfig) -> list[Cell]:
     deterministic = config.eval_deterministic if config.eval_deterministic is not None else \
         (s.eval_deterministic if s else None)
     evaluation = {} if deterministic is None else {"eval_deterministic": deterministic}  # None: the run's default
+    protocol = config.protocol or (s.protocol if s else "ours")
+    train_curve = bool(s and s.train_curve)
     if min(checkpoints, eval_episodes, final_episodes) < 1:
         raise PagarBenchError("checkpoints and evaluation episodes must be positive")
     cells = []
@@ -137,8 +141,10 @@ def grid(config: SweepConfig) -> list[Cell]:
                     run = RunConfig(algo=algo, task=task, demos=n, demo_quality=config.demo_quality, frames=frames,
                                     demo_task=demo_task,
                                     seed=seed, eval_every=max(frames // checkpoints, 1), eval_episodes=eval_episodes,
-                                    final_eval_episodes=final_episodes, **evaluation,
+                                    final_eval_episodes=final_episodes, **evaluation, protocol=protocol,
+                                    train_curve=train_curve,
                                     overrides={k: v for k, v in overrides.items() if k in fields[algo]})
+                    protocol_overrides(protocol, algo, task)  # an unknown protocol, or one without this algorithm or task
                     cells.append(Cell(cell_name(task, algo, n, seed, quality=config.demo_quality, demo_task=demo_task),
                                       run))
     return cells
@@ -146,8 +152,8 @@ def grid(config: SweepConfig) -> list[Cell]:
 
 # ------------------------------------------------------- the settings a record was made with
 
-# run fields that change how a run is kept, not what it measures
-NOT_SETTINGS = frozenset({"checkpoint_every"})
+# run fields that change how a run is kept or what more it records, not what it measures
+NOT_SETTINGS = frozenset({"checkpoint_every", "train_curve"})
 
 
 def settings_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any, Any]]:
@@ -174,14 +180,17 @@ def settings_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any,
 def learner_diff(recorded: dict[str, Any], wanted: Any) -> dict[str, tuple[Any, Any]]:
     """The learner settings on which a recorded run differs from what ``wanted`` (a
     RunConfig) would train with now: the learner's defaults for the task with the run's
-    overrides. A default changed since the record was made (a tuned hyperparameter) makes
+    protocol's settings and overrides. A default changed since the record was made (a tuned hyperparameter) makes
     the record another experiment, not a finished cell. A field the record does not have
     (the config grew since) is compared with the value the config class says runs had
     before it existed (its ``ADDED_FIELDS``), and not compared when it does not say (nor
     when the record has no learner config at all)."""
+    from pagar_bench.training import learner_overrides
+
     config = learner_class(wanted.algo).default_config(spec(wanted.task))
-    if wanted.overrides:
-        config = dataclasses.replace(config, **wanted.overrides)
+    overrides = learner_overrides(wanted)  # its protocol's settings, then its own
+    if overrides:
+        config = dataclasses.replace(config, **overrides)
     want = json.loads(json.dumps(dataclasses.asdict(config)))
     have = recorded.get("learner_config") or {}  # none at all (a synthetic record): nothing to compare
     if have:

@@ -16,7 +16,8 @@ sweep deciding whether a cell is finished, the statistics and the publisher, and
    cannot lower the bar), the fields repeated in ``run`` agree, frames and protagonist
    frames never decrease along the curve, protagonist frames never exceed all frames, and
    the curve runs from frame 0 to the run's frames and protagonist frames (the statistics
-   read it at fractions of the budget); the optional ``transfer`` entries (a fresh agent on
+   read it at fractions of the budget); the optional ``train_curve`` (the training episodes'
+   return at each iteration) never goes back in protagonist frames nor past the run's; the optional ``transfer`` entries (a fresh agent on
    the run's saved reward, :mod:`pagar_bench.transfer`) name registered tasks by their ids,
    one entry per task and protocol, with successes, rate and interval that agree.
 
@@ -55,8 +56,8 @@ class InvalidRunError(CorruptFileError):
 
 def run_record(run: Any, status: str, *, task: str, demo_task: str, demos: Any, fingerprint: str, learner: Any,
                curve: list[dict[str, Any]], resumes: list[dict[str, Any]], wall_time_s: float, peak_memory_mb: float,
-               reproduce: dict[str, Any], final: dict[str, Any] | None = None, error: str | None = None
-               ) -> dict[str, Any]:
+               reproduce: dict[str, Any], final: dict[str, Any] | None = None, error: str | None = None,
+               train_curve: list[list[float]] | None = None) -> dict[str, Any]:
     """The record of a run, as ``run.json`` holds it (the schema's fields, in this order).
 
     :param run: the run's :class:`~pagar_bench.training.RunConfig`
@@ -69,11 +70,13 @@ def run_record(run: Any, status: str, *, task: str, demo_task: str, demos: Any, 
     :param reproduce: what it takes to run it again (command, torch threads and determinism, device)
     :param final: the final held-out evaluation (None for a diverged run)
     :param error: why the run stopped (a diverged run)
+    :param train_curve: the training episodes' return at each iteration, ``[protagonist frames,
+        return]`` (a run made with ``train_curve``; none: the record has no such field)
     """
     record = {
         "schema": RUN_SCHEMA_ID,
         "status": status,
-        "run": dataclasses.asdict(run),
+        "run": run.recorded() if hasattr(run, "recorded") else dataclasses.asdict(run),
         "algo": run.algo,
         "task": task,
         "demo_task": demo_task,
@@ -104,6 +107,8 @@ def run_record(run: Any, status: str, *, task: str, demo_task: str, demos: Any, 
         record["final"] = final
     if error is not None:
         record["error"] = error
+    if train_curve is not None:
+        record["train_curve"] = [list(p) for p in train_curve]
     return record
 
 
@@ -196,6 +201,11 @@ def validate_run(record: Any, what: str = "run record") -> dict[str, Any]:
                                       f"against threshold {task.acceptance}")
     if "successes" in final and abs(final["successes"] / final["episodes"] - final["success_rate"]) > 1e-9:
         raise bad("final.successes", "successes / episodes is not the success rate")
+    previous = 0
+    for i, (frames, _) in enumerate(record.get("train_curve", [])):
+        if frames < previous or frames > record["protagonist_frames"]:
+            raise bad(f"train_curve[{i}]", "protagonist frames go down or exceed the run's protagonist frames")
+        previous = frames
     _check_transfer(record.get("transfer", []), bad)
     return record
 

@@ -12,6 +12,7 @@ How runs are evaluated, checkpointed, resumed and recorded when they fail, and w
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import json
@@ -32,6 +33,7 @@ from pagar_bench import demos as demos_module
 from pagar_bench.acceptance import evaluate
 from pagar_bench.algorithms import ALGORITHMS, learner_class
 from pagar_bench.algorithms.persistence import load_learner
+from pagar_bench.algorithms.protocols import PROTOCOLS, protocol_overrides
 from pagar_bench.errors import CorruptFileError, DivergedError, PagarBenchError
 from pagar_bench.files import atomic_dir, check_writable, clean_interrupted_writes, load_json_limited, \
     write_json_atomic
@@ -67,6 +69,8 @@ class RunConfig:
     eval_deterministic: bool | None = None  # None: the task's default (default_eval_deterministic)
     overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
     checkpoint_every: int | None = None  # frames between checkpoints (None: every evaluation; 0: none)
+    protocol: str = "ours"  # the learner settings it runs with before its overrides (protocols.PROTOCOLS)
+    train_curve: bool = False  # record the training episodes' return at every iteration (the paper's plot)
 
     def __post_init__(self) -> None:
         if self.eval_deterministic is None and isinstance(self.task, str):
@@ -74,6 +78,22 @@ class RunConfig:
                 self.eval_deterministic = default_eval_deterministic(self.task)
             except PagarBenchError:
                 pass  # an unknown task: check_run_config names it
+
+    def recorded(self) -> dict[str, Any]:
+        """The run as its record's ``run`` holds it: every field, except those added since
+        records were first made while they are at their default (so a record made without
+        them is the same bytes; a record without one had its default)."""
+        out = dataclasses.asdict(self)
+        for key, default in RECORDED_IF_SET.items():
+            if out[key] == default:
+                del out[key]
+        return out
+
+
+#: run fields a record holds only when set: those added after records were made, and their default
+RECORDED_IF_SET = {"protocol": "ours", "train_curve": False}
+#: the most points of a run's ``train_curve`` (one an iteration: the first this many are kept)
+MAX_TRAIN_CURVE = 10_000
 
 
 def default_eval_deterministic(task: str | Any) -> bool:
@@ -118,7 +138,17 @@ def check_run_config(run: RunConfig, where: str = "run") -> None:
         raise PagarBenchError(f"{where}: eval_deterministic must be true or false, got {run.eval_deterministic!r}")
     if run.checkpoint_every is not None:
         check_int(run.checkpoint_every, "checkpoint_every", 0, MAX_FRAMES, where)
+    if not isinstance(run.train_curve, bool):
+        raise PagarBenchError(f"{where}: train_curve must be true or false, got {run.train_curve!r}"[:200])
+    if not isinstance(run.protocol, str) or run.protocol not in PROTOCOLS:
+        raise PagarBenchError(f"{where}: protocol must be one of {', '.join(PROTOCOLS)}, got {run.protocol!r}"[:200])
+    check_config_values(learner_class(run.algo).Config, learner_overrides(run), f"{where} protocol {run.protocol}")
     check_config_values(learner_class(run.algo).Config, run.overrides, f"{where} overrides")
+
+
+def learner_overrides(run: RunConfig) -> dict[str, Any]:
+    """What the run changes of its learner's defaults: its protocol's settings, then its overrides."""
+    return {**protocol_overrides(run.protocol, run.algo, run.task), **run.overrides}
 
 
 def run_config_from_dict(values: Any, where: str) -> RunConfig:
@@ -153,6 +183,10 @@ def reproduce_command(run: RunConfig) -> str:
         args += ["--demo-task", run.demo_task]
     if run.eval_deterministic is not None:
         args += ["--eval-deterministic" if run.eval_deterministic else "--eval-sampled"]
+    if run.protocol != "ours":
+        args += ["--protocol", run.protocol]
+    if run.train_curve:
+        args += ["--train-curve"]
     for key, value in sorted(run.overrides.items()):
         text = str(value).lower() if isinstance(value, bool) else (json.dumps(value) if isinstance(value, (list, dict))
                                                                   else str(value))
@@ -180,8 +214,8 @@ class _TensorBoard:
 
 
 def _as_json(run: RunConfig) -> dict[str, Any]:
-    """``run`` as it reads back from JSON (tuples become lists), for comparisons."""
-    return json.loads(json.dumps(dataclasses.asdict(run)))
+    """``run`` as its record holds it, read back from JSON (tuples become lists), for comparisons."""
+    return json.loads(json.dumps(run.recorded()))
 
 
 def read_checkpoint(directory: str | os.PathLike) -> dict[str, Any] | None:
@@ -199,10 +233,12 @@ def read_checkpoint(directory: str | os.PathLike) -> dict[str, Any] | None:
                                f"this pagar-bench reads {CHECKPOINT_FORMAT_VERSION}")
     expected = {"format", "format_version", "run", "curve", "warnings", "resumes", "elapsed_s", "demos_fingerprint",
                 "frames"}
-    if set(state) != expected:
+    optional = {"train_curve", "train_recent"}  # a run recording its training episodes' returns
+    if not expected <= set(state) <= expected | optional:
         raise CorruptFileError(f"{where}: checkpoint fields {sorted(state)} are not {sorted(expected)}"[:300])
     state["run"] = run_config_from_dict(state["run"], where)
     _check_curve(state["curve"], where)
+    _check_train_curve(state.get("train_curve", []), state.get("train_recent", []), where)
     if (not isinstance(state["warnings"], dict) or len(state["warnings"]) > 64
             or not all(isinstance(k, str) and check_int(v, "warnings", 0, 10**15, where) >= 0
                        for k, v in state["warnings"].items())):
@@ -232,6 +268,36 @@ def _check_curve(curve: Any, where: str) -> None:
         if not isinstance(point["frames"], int) or point["frames"] <= previous:
             raise CorruptFileError(f"{where}: curve[{i}]: frames must increase along the curve")
         previous = point["frames"]
+
+
+def _check_train_curve(points: Any, recent: Any, where: str) -> None:
+    if (not isinstance(points, list) or len(points) > MAX_TRAIN_CURVE
+            or not all(isinstance(p, list) and len(p) == 2 and all(is_number(v) for v in p) for p in points)):
+        raise CorruptFileError(f"{where}: train_curve must be a list of [protagonist frames, return] pairs")
+    if not isinstance(recent, list) or len(recent) > 4096 or not all(is_number(v) for v in recent):
+        raise CorruptFileError(f"{where}: train_recent must be a list of returns")
+
+
+class TrainCurve:
+    """The training episodes' return at every iteration, as the PAGAR authors' logs have it
+    (their plots' y): the mean env return of the protagonist's episodes that ended during the
+    iteration's rollout, padded with the latest earlier ones (at first with zeros) up to one
+    episode per env when fewer ended (torch-ac's ``keep = max(done, procs)``); one point
+    ``[protagonist_frames, return]`` per iteration, the first :data:`MAX_TRAIN_CURVE` kept."""
+
+    def __init__(self, n_envs: int, points: list[list[float]] | None = None, recent: list[float] | None = None):
+        self.points = [list(p) for p in points or []]
+        self.recent = collections.deque(recent if recent is not None else [0.0] * n_envs, maxlen=n_envs)
+
+    def add(self, learner: Any) -> None:
+        returns = learner.agents[0].stats.drained
+        self.recent.extend(returns)
+        value = float(np.mean(returns)) if len(returns) >= self.recent.maxlen else float(np.mean(self.recent))
+        if len(self.points) < MAX_TRAIN_CURVE:
+            self.points.append([learner.protagonist_frames, round(value, 6)])
+
+    def state(self) -> dict[str, Any]:
+        return {"train_curve": [list(p) for p in self.points], "train_recent": list(self.recent)}
 
 
 def _save_checkpoint(out_dir: Path, learner, state: dict[str, Any]) -> None:
@@ -308,8 +374,12 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
         learner.warnings = dict(saved["warnings"])
         resumes = saved["resumes"] + [{"frames": learner.frames, "wall_time_s": round(elapsed_before, 2)}]
     else:
-        learner = klass(task, demos, seed=run.seed, **run.overrides)
+        learner = klass(task, demos, seed=run.seed, **learner_overrides(run))
         curve, resumes = [], []
+    train_curve = None
+    if run.train_curve:
+        train_curve = TrainCurve(getattr(learner.config, "n_envs", 1), saved.get("train_curve") if saved else None,
+                                 saved.get("train_recent") if saved else None)
     tb = None
     if out_dir is not None and tensorboard:
         tb = _TensorBoard(out_dir / "tb")
@@ -341,11 +411,14 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
             "format": CHECKPOINT_FORMAT, "format_version": CHECKPOINT_FORMAT_VERSION,
             "run": dataclasses.asdict(run), "curve": curve, "warnings": dict(l.warnings), "resumes": resumes,
             "elapsed_s": wall_time(), "demos_fingerprint": fingerprint, "frames": l.frames,
+            **(train_curve.state() if train_curve is not None else {}),
         })
 
     next_checkpoint = [(learner.frames // every + 1) * every if every else None]
 
     def after_iteration(l) -> None:
+        if train_curve is not None:
+            train_curve.add(l)
         if out_dir is None or next_checkpoint[0] is None or l.frames < next_checkpoint[0] or l.frames >= run.frames:
             return
         checkpoint(l)
@@ -358,7 +431,8 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
                           reproduce={"command": reproduce_command(run), "torch_threads": torch.get_num_threads(),
                                      "torch_deterministic_algorithms": torch.are_deterministic_algorithms_enabled(),
                                      "device": "cpu"},
-                          final=final, error=error)
+                          final=final, error=error,
+                          train_curve=train_curve.points if train_curve is not None else None)
 
     try:
         if saved is None:

@@ -60,6 +60,11 @@ class Suite:
             run's default for the task.
         claims: what the paper reports for this grid, checked on the leaderboard page.
         description: one line.
+        protocol: the learner settings every run starts from (``protocols.PROTOCOLS``), before
+            ``overrides``.
+        train_curve: the runs record their training episodes' return at every iteration.
+        paper_plot: task -> protagonist frames: the board gets the paper's own plot of the
+            runs' ``train_curve``, cut there (:func:`pagar_bench.plots.plot_paper`).
     """
 
     name: str
@@ -75,12 +80,14 @@ class Suite:
     demo_tasks: Mapping[str, str] = field(default_factory=dict)  # task -> the task its demonstrations come from
     claims: tuple[Claim, ...] = ()
     description: str = ""
+    protocol: str = "ours"
+    train_curve: bool = False
+    paper_plot: Mapping[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         # read-only views: a suite is shared by every sweep of the process
-        object.__setattr__(self, "tasks", types.MappingProxyType(dict(self.tasks)))
-        object.__setattr__(self, "overrides", types.MappingProxyType(dict(self.overrides)))
-        object.__setattr__(self, "demo_tasks", types.MappingProxyType(dict(self.demo_tasks)))
+        for name in ("tasks", "overrides", "demo_tasks", "paper_plot"):
+            object.__setattr__(self, name, types.MappingProxyType(dict(getattr(self, name))))
 
     def eval_every(self, frames: int) -> int:
         """Frames between curve checkpoints for a run of ``frames`` frames."""
@@ -104,15 +111,32 @@ IQ_LEARN_CAVEAT = (
     "tasks at these budgets too: a verdict here is about PAGAR against our IQ-Learn.")
 
 
-def _paper_claims(where: str, tasks: tuple[str, ...], also_on: tuple[str, ...] = ()) -> tuple[Claim, ...]:
+def _paper_claims(where: str, tasks: tuple[str, ...], also_on: tuple[str, ...] = (), iq_learn: bool = True,
+                  caveat: str = "") -> tuple[Claim, ...]:
     """The paper's MiniGrid claim, one pair at a time: PAGAR on GAIL's and on VAIL's loss
     reaches a higher return sooner than its base method and than IQ-Learn, the gap being
-    widest with one demonstration (Zhou & Li 2024, Figure 2 and the transfer figure)."""
+    widest with one demonstration (Zhou & Li 2024, Figure 2 and the transfer figure).
+    ``iq_learn=False``: the pairs against IQ-Learn left out; ``caveat`` for the others."""
+    pairs = (("pagar-gail", "gail"), ("pagar-vail", "vail")) + \
+        ((("pagar-gail", "iq-learn"), ("pagar-vail", "iq-learn")) if iq_learn else ())
     return tuple(Claim(cand, base, f"PAGAR-GAIL and PAGAR-VAIL reach a higher return sooner than GAIL, VAIL and "
                                    f"IQ-Learn {where}", tasks,
-                       caveat=IQ_LEARN_CAVEAT if base == "iq-learn" else "", also_on=also_on)
-                 for cand, base in (("pagar-gail", "gail"), ("pagar-vail", "vail"),
-                                    ("pagar-gail", "iq-learn"), ("pagar-vail", "iq-learn")))
+                       caveat=IQ_LEARN_CAVEAT if base == "iq-learn" else caveat, also_on=also_on)
+                 for cand, base in pairs)
+
+
+#: the paper's Figure 2 as the authors' plot script cuts it, in updates of 2048 frames of one policy
+#: (minigrid/plots/draw.py of github.com/zwc662/PAGAR): DoorKey-6x6 146, SimpleCrossingS9N1 500
+AUTHORS_UPDATES = {"PAGAR/DoorKey-6x6-v0": 146, "PAGAR/SimpleCrossingS9N1-v0": 500}
+AUTHORS_FRAMES_PER_UPDATE = 16 * 128
+
+AUTHORS_CAVEAT = (
+    "The authors' protocol: each learner runs with the settings that reproduce the PAGAR authors' MiniGrid code "
+    "(pagar_bench/algorithms/protocols.py; each one documented in docs/algorithms/pagar.md and gail.md), "
+    "their own slips included. Every run has PAGAR's protagonist's budget of the paper's plots in env frames of "
+    "each policy, so a PAGAR run steps the env twice as often as a GAIL or VAIL one of the same budget's "
+    "protagonist frames; the claim is read at equal env frames and at equal protagonist frames (the paper's "
+    "axis), and the board's paper-style plot cuts every policy at the paper's update count.")
 
 # A few hundred frames per run on learners shrunk to match: a sweep of it takes seconds a run.
 TINY_LEARNER = {"n_envs": 2, "n_steps": 32, "minibatch_size": 32, "epochs": 1, "reward_steps": 1}
@@ -149,6 +173,21 @@ SUITES: dict[str, Suite] = {
                         "are the paper's transfer plots; FourRooms, which the authors' plot script "
                         "(minigrid/plots/draw.py of github.com/zwc662/PAGAR) does not draw, is our addition, at "
                         "S9N3's budget",
+        ),
+        Suite(
+            name="minigrid-authors",
+            # total env frames: PAGAR's two policies get the paper's update counts each (146 and 500
+            # updates of 2048 frames), GAIL's and VAIL's one policy twice as many (see AUTHORS_CAVEAT)
+            tasks={t: 2 * n * AUTHORS_FRAMES_PER_UPDATE for t, n in AUTHORS_UPDATES.items()},
+            algos=("pagar-gail", "pagar-vail", "gail", "vail"), demos=(1, 10), seeds=tuple(range(10)),
+            checkpoints=12, eval_episodes=30, final_eval_episodes=100,
+            protocol="authors", train_curve=True,
+            paper_plot={t: n * AUTHORS_FRAMES_PER_UPDATE for t, n in AUTHORS_UPDATES.items()},
+            claims=_paper_claims("on DoorKey-6x6 and SimpleCrossingS9N1 (Figure 2), most of all with 1 demonstration",
+                                 tuple(AUTHORS_UPDATES), iq_learn=False, caveat=AUTHORS_CAVEAT),
+            description="the paper's Figure 2 under the authors' protocol (their MiniGrid code's settings): "
+                        "DoorKey-6x6 for 146 and SimpleCrossingS9N1 for 500 updates of 2048 frames of each policy "
+                        "(299,008 and 1,024,000 protagonist frames for PAGAR), 1 and 10 demos",
         ),
         Suite(
             name="minigrid-small",

@@ -92,8 +92,10 @@ class EpisodeStats:
     returns: list[float] = field(default_factory=list)
     lengths: list[int] = field(default_factory=list)
     successes: list[bool] = field(default_factory=list)
+    drained: list[float] = field(default_factory=list)  # the returns the last drain() summed up
 
     def drain(self) -> dict[str, float]:
+        self.drained = list(self.returns)
         out = {}
         if self.returns:
             out = {"train/episode_return": float(np.mean(self.returns)),
