@@ -302,7 +302,8 @@ class Learner:
             self.warn(f"{key}_nonfinite_grad")
             return False
         if max_norm is not None:
-            torch.nn.utils.clip_grad_norm_(grads, max_norm, foreach=True)
+            torch.nn.utils.clip_grad_norm_([p for group in optimizer.param_groups for p in group["params"]],
+                                           max_norm, foreach=True)
         optimizer.step()
         return True
 

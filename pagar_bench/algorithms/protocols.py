@@ -46,9 +46,9 @@ def authors(algo: str, task: str | TaskSpec) -> dict[str, Any]:
     out: dict[str, Any] = {
         # PPO (torch-ac): PPO2's clipped value loss, time-outs as terminations, Adam eps 1e-8, its init
         "clip_value_loss": 0.2, "bootstrap_timeouts": False, "adam_eps": 1e-8, "init": "torch-ac",
-        # gradients: GAIL and VAIL clip the norm of both networks' at 0.5; PAGAR clips none
-        # (clip_grad_value only replaces NaN and inf)
-        "grad_clip": "nan_to_num" if pagar else "norm", "reward_grad_clip": "nan_to_num" if pagar else "norm",
+        # gradients: GAIL and VAIL clip the norm of both networks' at 0.5 (the policy's as ours
+        # does); PAGAR clips none (clip_grad_value only replaces NaN and inf)
+        **({"grad_clip": "nan_to_num"} if pagar else {}), "reward_grad_clip": "nan_to_num" if pagar else "norm",
         # the discriminator: the action as its index, every expert frame in every step, the
         # reward step last (the rollouts are scored by the previous iteration's reward)
         "disc_action_encoding": "index", "expert_batch": "all", "reward_first": False,
