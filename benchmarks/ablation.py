@@ -27,6 +27,7 @@ import shlex
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -80,6 +81,23 @@ def run_cell(cell: dict, args: argparse.Namespace) -> dict:
     return record
 
 
+def run_all(todo: list[dict], run: Callable[[dict, argparse.Namespace], dict], args: argparse.Namespace,
+            label: Callable[[dict], str]) -> None:
+    """``run(cell, args)`` for each of ``todo``, ``args.jobs`` at once (processes), printing each
+    cell's ``label`` and final success as it lands (``benchmarks/authors_factors.py`` too)."""
+    def done(cell: dict, record: dict) -> None:
+        print(f"done {label(cell)}: final success {record['final']['success_rate']:.2f}", flush=True)
+
+    if args.jobs == 1:
+        for cell in todo:
+            done(cell, run(cell, args))
+    else:
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            futures = {pool.submit(run, cell, args): cell for cell in todo}
+            for future in as_completed(futures):
+                done(futures[future], future.result())
+
+
 def table(args: argparse.Namespace, records: dict[str, list[dict]], argv: list[str],
           stale: dict[str, dict]) -> dict:
     """Per variant: final success per seed, mean success at each evaluation, its area; and
@@ -128,18 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     args.variants = [parse_variant(t) for t in (args.variant_texts or ["default"])]
     todo = cells(args)
     if not args.table_only:
-        def done(cell: dict, record: dict) -> None:
-            print(f"done {cell['variant']} seed {cell['seed']}: final success "
-                  f"{record['final']['success_rate']:.2f}", flush=True)
-
-        if args.jobs == 1:
-            for cell in todo:
-                done(cell, run_cell(cell, args))
-        else:
-            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-                futures = {pool.submit(run_cell, cell, args): cell for cell in todo}
-                for future in as_completed(futures):
-                    done(futures[future], future.result())
+        run_all(todo, run_cell, args, lambda cell: f"{cell['variant']} seed {cell['seed']}")
     records: dict[str, list[dict]] = {}
     stale: dict[str, dict] = {}
     for cell in todo:

@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -142,18 +141,11 @@ def main(argv: list[str] | None = None) -> int:
     todo = cells(args)
     unique = list({str(c["path"]): c for c in todo}.values())  # runs shared by variants, once
     if not args.table_only:
-        def done(cell: dict, record: dict) -> None:
-            print(f"done {cell['demos']} demos {cell['variant']} {cell['algo']} seed {cell['seed']}: final success "
-                  f"{record['final']['success_rate']:.2f}", flush=True)
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from ablation import run_all  # the same runner: one process a run, args.jobs at once
 
-        if args.jobs == 1:
-            for cell in unique:
-                done(cell, run_cell(cell, args))
-        else:
-            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-                futures = {pool.submit(run_cell, cell, args): cell for cell in unique}
-                for future in as_completed(futures):
-                    done(futures[future], future.result())
+        run_all(unique, run_cell, args,
+                lambda cell: f"{cell['demos']} demos {cell['variant']} {cell['algo']} seed {cell['seed']}")
     records: dict[tuple[int, str], dict] = {}  # (demos, variant) -> the settings switched, the runs that landed
     for cell in todo:
         landed = records.setdefault((cell["demos"], cell["variant"]), {"switched": {}, "runs": {}})

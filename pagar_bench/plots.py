@@ -134,6 +134,15 @@ def plot_sample_efficiency(board: dict[str, Any], path: Path) -> None:
     _save(fig, path)
 
 
+def _task_panel(ax: Any, task: str, xlabel: str, fmt: Any) -> None:
+    """A one-task panel's title, frame axis, grid and legend (the task curves, the paper's plot)."""
+    ax.set_title(_label(short_task(task), 60))
+    ax.xaxis.set_major_formatter(fmt)
+    ax.set_xlabel(xlabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+
+
 def plot_task_curves(board: dict[str, Any], path: Path) -> None:
     """One panel per task: held-out success against protagonist frames, as the paper plots
     it (Figure 2), every run of the task on the board (IQM over runs, 95% band)."""
@@ -149,11 +158,7 @@ def plot_task_curves(board: dict[str, Any], path: Path) -> None:
             upto = f", to {d['up_to_frames']:,} frames in all" if "up_to_frames" in d else ""  # shortest budget
             ax.plot(xs, d["iqm"], color=colors[algo], label=_label(f"{algo} ({d['runs']}{upto})"))
             ax.fill_between(xs, d["low"], d["high"], color=colors[algo], alpha=0.15, linewidth=0)
-        ax.set_title(_label(short_task(task), 60))
-        ax.xaxis.set_major_formatter(fmt)
-        ax.set_xlabel("protagonist frames")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        _task_panel(ax, task, "protagonist frames", fmt)
     axes[0][0].set_ylabel("IQM held-out success rate")
     axes[0][0].set_ylim(-0.02, 1.02)
     fig.suptitle(_fit(fig, _label(board["title"], 80) + ": each task against protagonist frames (runs in brackets)"),
@@ -210,11 +215,7 @@ def plot_paper(board: dict[str, Any], path: Path) -> None:
             color = colors.get(algo, "C0")
             ax.plot(xs, mean, color=color, label=_label(f"{algo} (seed {d['seed']})"))
             ax.fill_between(xs, low, high, color=color, alpha=0.2, linewidth=0)
-        ax.set_title(_label(short_task(task), 60))
-        ax.xaxis.set_major_formatter(fmt)
-        ax.set_xlabel("frames (the policy's own; PAGAR: the protagonist's)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        _task_panel(ax, task, "frames (the policy's own; PAGAR: the protagonist's)", fmt)
     axes[0][0].set_ylabel("average return per episode (training)")
     fig.suptitle(_fit(fig, _label(board["title"], 80) + ": the paper's plot (one run each; rolling mean and std "
                                                          "over 30 updates)"), fontsize=10)

@@ -346,19 +346,6 @@ def test_pagar_refuses_gails_log_pi_reward():
         _pagar(log_pi_reward=True)
 
 
-@pytest.mark.parametrize("reward_first", [True, False])
-def test_gails_reward_first_false_scores_with_the_previous_reward_and_steps_it_last(monkeypatch, reward_first):
-    learner = GAIL(TASK, demos=2, seed=0, **tiny("gail", reward_first=reward_first))
-    order = []
-    real_update, real_score = learner._reward_update, learner.irl.policy_rewards
-    monkeypatch.setattr(learner, "_reward_update", lambda *a: order.append("reward") or real_update(*a))
-    monkeypatch.setattr(learner.irl, "policy_rewards", lambda *a, **k: order.append("score") or real_score(*a, **k))
-    monkeypatch.setattr(agent_module, "ppo_update", lambda *a, **k: order.append("ppo") or {})
-    metrics = learner._iteration()
-    assert order == (["reward", "score", "ppo"] if reward_first else ["score", "ppo", "reward"])
-    assert "reward/irl_loss" in metrics
-
-
 # ----------------------------------------------------------------------- PPO and the rest
 
 def _hand_rollout(terminated: list[bool], truncated: list[bool]) -> Rollout:

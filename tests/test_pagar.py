@@ -271,18 +271,22 @@ def test_unknown_policy_reward_is_refused():
         _learner(policy_reward="logit")
 
 
+@pytest.mark.parametrize("algo", ["pagar-gail", "gail"])
 @pytest.mark.parametrize("reward_first", [False, True])
-def test_reward_first_moves_the_reward_step_before_the_rollouts_are_scored(monkeypatch, reward_first):
-    learner = _learner(reward_first=reward_first)
+def test_reward_first_moves_the_reward_step_before_the_rollouts_are_scored(monkeypatch, reward_first, algo):
+    from pagar_bench.algorithms.gail import GAIL
+
+    learner = _learner(reward_first=reward_first) if algo == "pagar-gail" else \
+        GAIL(TASK, demos=2, seed=0, **tiny("gail", reward_first=reward_first))  # the authors' order for GAIL too
     order = []
     real_update, real_score = learner._reward_update, learner.irl.policy_rewards
     monkeypatch.setattr(learner, "_reward_update", lambda *a: order.append("reward") or real_update(*a))
     monkeypatch.setattr(learner.irl, "policy_rewards", lambda *a, **k: order.append("score") or real_score(*a, **k))
     monkeypatch.setattr(agent_module, "ppo_update", lambda *a, **k: order.append("ppo") or {})
     metrics = learner._iteration()
-    expected = ["score", "score", "ppo", "ppo", "reward"]
-    assert order == (["reward"] + expected[:-1] if reward_first else expected)
-    assert "reward/irl_loss" in metrics and "reward/multiplier" in metrics
+    scored = ["score", "score", "ppo", "ppo"] if algo == "pagar-gail" else ["score", "ppo"]
+    assert order == (["reward"] + scored if reward_first else scored + ["reward"])
+    assert "reward/irl_loss" in metrics and ("reward/multiplier" in metrics or algo == "gail")
 
 
 def test_reward_first_is_the_default_over_discriminators_not_over_firl():
