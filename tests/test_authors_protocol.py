@@ -17,7 +17,7 @@ import torch
 from pagar_bench.algorithms import agent as agent_module
 from pagar_bench.algorithms import pagar as pagar_module
 from pagar_bench.algorithms.gail import GAIL, VAIL
-from pagar_bench.algorithms.pagar import PAGAR, LOG_FLOOR, regret_estimate, window_terms
+from pagar_bench.algorithms.pagar import PAGAR, LOG_FLOOR, Outer, regret_estimate, window_terms
 from pagar_bench.algorithms.ppo import PPOConfig, clip_gradients, compute_gae, make_actor_critic, ppo_update
 from pagar_bench.algorithms.protocols import FACTORS, PROTOCOLS, authors, protocol_overrides, switched_to_ours
 from pagar_bench.algorithms.rollout import Rollout, evaluate_policy, make_vec_env
@@ -261,6 +261,113 @@ def test_the_outer_product_pairs_the_mean_reward_with_the_mean_weight():
     per_sample, _ = regret_estimate(g, zero, w, torch.ones(3), torch.tensor(0.0), 0.99)
     assert outer.item() == pytest.approx(float(w.mean() * g.mean() - g.mean()))
     assert per_sample.item() == pytest.approx(float((w * g).mean() - g.mean()))
+
+
+def _outer_inputs(seed: int, n: int = 40, m: int = 30):
+    """g (n), l (m) and the weights (m) for r_ij = g_i + l_j: log-probs near the rewards so that
+    about half the w_ij = exp(r_ij - own_j) fall inside a window of 0.2."""
+    gen = torch.Generator().manual_seed(seed)
+    g = 0.5 * torch.randn(n, generator=gen, dtype=torch.float64) - 1.0
+    l = -torch.rand(m, generator=gen, dtype=torch.float64) * 2.0
+    own = g.mean() + l + 0.1 * torch.randn(m, generator=gen, dtype=torch.float64)
+    ratio = torch.rand(m, generator=gen, dtype=torch.float64) * 3.0
+    return g, l, own, ratio
+
+
+def _explicit(g: torch.Tensor, l: torch.Tensor, floor: float | None) -> torch.Tensor:
+    r = g[:, None] + l[None, :]
+    return r.clamp(min=floor) if floor is not None else r
+
+
+# a floor at the median of r_ij = g_i + l_j: half the entries floored (their gradient is 0)
+@pytest.mark.parametrize("floor", [None, "median"])
+@pytest.mark.parametrize("slack_grad", [False, True])
+def test_outer_is_the_explicit_broadcast_in_regret_estimate_value_and_gradient(floor, slack_grad):
+    g_p, l_p, _, ratio_ap = _outer_inputs(0)
+    g_a, l_a, _, ratio_pa = _outer_inputs(1, n=25, m=35)
+    floor_a = float(_explicit(g_a, l_a, None).median()) if floor else None
+    alpha, alpha_a = torch.tensor(0.05, dtype=torch.float64), torch.tensor(0.08, dtype=torch.float64)
+    grads, values = [], []
+    for outer in (True, False):
+        gp, ga = g_p.clone().requires_grad_(True), g_a.clone().requires_grad_(True)
+        if outer:
+            r_p, r_a = Outer(gp, l_p), Outer(ga, l_a, floor_a)
+            w_ap, w_pa = ratio_ap, ratio_pa
+        else:  # the authors' tensors: (N, M) rewards, (1, M) weights
+            r_p, r_a = _explicit(gp, l_p, None), _explicit(ga, l_a, floor_a)
+            w_ap, w_pa = ratio_ap[None, :], ratio_pa[None, :]
+        regret, stats = regret_estimate(r_p, r_a, w_ap, w_pa, alpha, 0.99, slack_grad, alpha_a)
+        regret.backward()
+        values.append((regret.item(), stats["regret_lower"], stats["regret_upper"]))
+        grads.append((gp.grad, ga.grad))
+    assert values[0] == pytest.approx(values[1], rel=1e-12, abs=1e-12)
+    assert torch.allclose(grads[0][0], grads[1][0], rtol=1e-10, atol=1e-14)
+    assert torch.allclose(grads[0][1], grads[1][1], rtol=1e-10, atol=1e-14)
+    if floor:  # the floor binds: some rows lose part of their gradient
+        assert (_explicit(g_a, l_a, None) < floor_a).any() and (grads[0][1] != 0).all()
+    if slack_grad:  # the slack C alpha^2 max|r| moves one reward of each batch
+        assert grads[0][0].abs().max() > 0
+
+
+@pytest.mark.parametrize("floor", [None, "median"])
+def test_outer_is_the_explicit_broadcast_in_window_terms_value_and_gradient(floor):
+    g_p, l_p, own_p, _ = _outer_inputs(2)
+    g_a, l_a, own_a, _ = _outer_inputs(3, n=25, m=35)
+    floor_a = float(_explicit(g_a, l_a, None).median()) if floor else None
+    out = []
+    for outer in (True, False):
+        gp, ga = g_p.clone().requires_grad_(True), g_a.clone().requires_grad_(True)
+        if outer:
+            r_p, r_a, op, oa = Outer(gp, l_p), Outer(ga, l_a, floor_a), own_p, own_a
+        else:
+            r_p, r_a = _explicit(gp, l_p, None), _explicit(ga, l_a, floor_a)
+            op, oa = own_p[None, :], own_a[None, :]
+        l3, l4, stats = window_terms(r_p, r_a, op, oa, clip=0.2)
+        (l3 + 2.0 * l4).backward()  # both terms, told apart
+        out.append((l3.item(), l4.item(), stats, gp.grad, ga.grad))
+    (l3_o, l4_o, stats_o, gp_o, ga_o), (l3_e, l4_e, stats_e, gp_e, ga_e) = out
+    assert stats_o == stats_e and min(stats_o.values()) > 20  # the windows hold samples
+    assert (l3_o, l4_o) == pytest.approx((l3_e, l4_e), rel=1e-12, abs=1e-12)
+    assert torch.allclose(gp_o, gp_e, rtol=1e-10, atol=1e-14) and torch.allclose(ga_o, ga_e, rtol=1e-10, atol=1e-14)
+    assert gp_o.abs().min() > 0
+
+
+def test_outer_leaves_non_finite_entries_out_of_the_window_terms_with_their_gradient():
+    # a log-prob of -inf makes a column of r_ij = -inf: the broadcast leaves it out of the values
+    # but its gradient is NaN (0 * inf through exp); Outer's values and gradient are those of the
+    # broadcast without that column
+    g = torch.tensor([0.5, -1.0, 2.0], dtype=torch.float64)
+    l = torch.tensor([0.0, -0.3, -math.inf], dtype=torch.float64)
+    own = torch.tensor([0.4, 0.1, 0.0], dtype=torch.float64)
+    out = []
+    for r_of in (lambda g: Outer(g, l), lambda g: _explicit(g, l, None), lambda g: _explicit(g, l[:2], None)):
+        gg = g.clone().requires_grad_(True)
+        r = r_of(gg)
+        logp = own if isinstance(r, Outer) else own[None, : r.shape[1]]
+        l3, l4, _ = window_terms(r, r, logp, logp, clip=0.5)
+        (l3 + 2.0 * l4).backward()
+        out.append((l3.item(), l4.item(), gg.grad))
+    (outer, with_inf, without) = out
+    assert outer[:2] == pytest.approx(with_inf[:2]) and outer[:2] == pytest.approx(without[:2])
+    assert torch.isnan(with_inf[2]).all() and torch.allclose(outer[2], without[2]) and outer[2].abs().min() > 0
+
+
+def test_outer_keeps_the_n_by_n_products_out_of_the_graph():
+    g = torch.randn(64, requires_grad=True)
+    regret, _ = regret_estimate(Outer(g, torch.randn(64)), Outer(g * 1.0, torch.randn(64), LOG_FLOOR),
+                                torch.rand(64), torch.rand(64), torch.tensor(0.1), 0.99, slack_grad=True)
+    seen, stack = set(), [regret.grad_fn]
+    while stack:  # every tensor the graph saved has at most 64 entries
+        fn = stack.pop()
+        if fn is None or fn in seen:
+            continue
+        seen.add(fn)
+        for name in dir(fn):
+            if name.startswith("_saved_"):
+                saved = getattr(fn, name)
+                if isinstance(saved, torch.Tensor):
+                    assert saved.numel() <= 64, (fn, name)
+        stack.extend(f for f, _ in fn.next_functions)
 
 
 def test_window_terms_drop_the_samples_outside_the_window_and_keep_the_weights_gradient():

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Union
 
 import torch
 from gymnasium import spaces
@@ -113,8 +113,113 @@ def policy_distance(dist_p: torch.Tensor, dist_a: torch.Tensor, discrete: bool) 
     return (dist_p - dist_a).pow(2).sum(-1).mean()
 
 
-def regret_estimate(r_p: torch.Tensor, r_a: torch.Tensor, ratio_ap: torch.Tensor, ratio_pa: torch.Tensor,
-                    alpha: torch.Tensor, gamma: float, slack_grad: bool = False,
+class PerSample:
+    """Rewards r_i, one per sample (any shape that broadcasts with its weights): what
+    :func:`regret_estimate` and :func:`window_terms` read of a batch's rewards."""
+
+    def __init__(self, r: torch.Tensor):
+        self.r = r
+
+    def weighted_mean(self, w: torch.Tensor) -> torch.Tensor:
+        return (w * self.r).mean()
+
+    def mean(self) -> torch.Tensor:
+        return self.r.mean()
+
+    def abs_max(self) -> torch.Tensor:
+        return self.r.abs().max()
+
+    def finite_mean(self) -> torch.Tensor:
+        return _finite_mean(self.r)
+
+    def window(self, own_logp: torch.Tensor, clip: float) -> tuple[torch.Tensor, torch.Tensor, int]:
+        """sum(r w 1[w in 1 +- clip]) and sum(1[...]) over the finite products, w = exp(r - own_logp)
+        with its gradient; and the window's size."""
+        w = torch.exp(self.r - own_logp.detach())
+        inside = ((w <= 1.0 + clip) & (w >= 1.0 - clip)).to(self.r.dtype).detach()
+        product = self.r * w * inside
+        finite = torch.isfinite(product)
+        return product[finite].sum(), inside[finite].sum(), int(inside.sum())
+
+
+class Outer:
+    """The N x M rewards r_ij = g_i + l_j (floored at ``floor`` where given) of the authors'
+    broadcast: reward i of the discriminator with log-prob and weight j of the batch. Only
+    ``g`` has a gradient; each reading is computed on the matrix without autograd and given
+    its exact gradient in g (a sum over j for each i), so the N x M products never enter the
+    graph (the same values and first derivatives as the broadcast tensors, at O(N) memory in
+    the graph)."""
+
+    def __init__(self, g: torch.Tensor, l: torch.Tensor, floor: float | None = None):
+        self.g, self.l, self.floor = g, l.detach(), floor
+        with torch.no_grad():
+            raw = g.detach()[:, None] + self.l[None, :]
+            # where the floor passes the gradient: torch's clamp passes it at raw == floor too
+            self.kept = raw >= floor if floor is not None else None
+            self.matrix = raw.clamp(min=floor) if floor is not None else raw
+        self.n = self.matrix.numel()
+
+    def _kept(self, mask: torch.Tensor) -> torch.Tensor:
+        """``mask`` where the entry's gradient reaches g."""
+        return mask if self.kept is None else mask & self.kept
+
+    def _with_grad(self, value: torch.Tensor, grad: torch.Tensor) -> torch.Tensor:
+        """``value``, whose gradient in g is ``grad``."""
+        return value + (grad * (self.g - self.g.detach())).sum()
+
+    def weighted_mean(self, w: torch.Tensor) -> torch.Tensor:
+        """mean_ij r_ij w_j."""
+        w = w.detach()
+        with torch.no_grad():
+            value = (self.matrix * w[None, :]).mean()
+            grad = (w.sum().expand_as(self.g) if self.kept is None else self.kept.to(w.dtype) @ w) / self.n
+        return self._with_grad(value, grad)
+
+    def mean(self) -> torch.Tensor:
+        return self.weighted_mean(torch.ones_like(self.l))
+
+    def finite_mean(self) -> torch.Tensor:
+        """The mean of the finite r_ij."""
+        with torch.no_grad():
+            finite = torch.isfinite(self.matrix)
+            count = finite.sum()
+            value = _finite_sum(self.matrix, finite) / count
+            grad = self._kept(finite).sum(1).to(self.matrix.dtype) / count
+        return self._with_grad(value, grad)
+
+    def abs_max(self) -> torch.Tensor:
+        """max_ij |r_ij|, its gradient shared evenly by the entries that attain it (as torch's max)."""
+        with torch.no_grad():
+            size = self.matrix.abs()
+            value = size.max()
+            top = size == value
+            grad = torch.where(self._kept(top), self.matrix.sign(), torch.zeros((), dtype=size.dtype)).sum(1)
+        return self._with_grad(value, grad / top.sum())
+
+    def window(self, own_logp: torch.Tensor, clip: float) -> tuple[torch.Tensor, torch.Tensor, int]:
+        """:meth:`PerSample.window` of the matrix, w_ij = exp(r_ij - own_logp_j)."""
+        with torch.no_grad():
+            w = torch.exp(self.matrix - own_logp.detach()[None, :])
+            inside = (w <= 1.0 + clip) & (w >= 1.0 - clip)
+            product = self.matrix * w * inside
+            finite = torch.isfinite(product)
+            counted = inside & finite
+            value = _finite_sum(product, finite)
+            # d(r w)/dg_i = w (1 + r), r = g_i + l_j (no gradient where floored)
+            grad = torch.where(self._kept(counted), w * (1.0 + self.matrix), torch.zeros((), dtype=w.dtype)).sum(1)
+            count = counted.to(w.dtype).sum()
+        return self._with_grad(value, grad), count, int(inside.sum())
+
+
+Rewards = Union[PerSample, Outer]
+
+
+def _rewards(r: torch.Tensor | PerSample | Outer) -> PerSample | Outer:
+    return r if isinstance(r, (PerSample, Outer)) else PerSample(r)
+
+
+def regret_estimate(r_p: torch.Tensor | Rewards, r_a: torch.Tensor | Rewards, ratio_ap: torch.Tensor,
+                    ratio_pa: torch.Tensor, alpha: torch.Tensor, gamma: float, slack_grad: bool = False,
                     alpha_a: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
     """Regret_hat = R_P + R_A from both sample sets (TRPO-style bounds).
 
@@ -122,29 +227,35 @@ def regret_estimate(r_p: torch.Tensor, r_a: torch.Tensor, ratio_ap: torch.Tensor
     R_A = E_A[r] - E_A[(pi_P/pi_A) r] + C alpha^2 max|r|   (upper bound, from B_A)
     with C = 4 gamma / (1 - gamma); ratios and alpha are detached: only r moves. Unless
     ``slack_grad``, the slack terms C alpha^2 max|r| enter the value but not the gradient.
-    ``alpha_a``: R_A's own alpha (``alpha`` is then R_P's). The rewards and ratios may be any
-    shapes that broadcast (the authors' N x N outer product: r ``(N, N)``, ratios ``(1, N)``);
-    the means and maxima run over every entry.
+    ``alpha_a``: R_A's own alpha (``alpha`` is then R_P's). The rewards are tensors (one per
+    sample, or any shapes that broadcast with the ratios) or an :class:`Outer` product (the
+    authors' N x N pairing); the means and maxima run over every entry.
     """
+    p, a = _rewards(r_p), _rewards(r_a)
     c = 4.0 * gamma / (1.0 - gamma)
     penalty = c * alpha.detach() ** 2
     penalty_a = penalty if alpha_a is None else c * alpha_a.detach() ** 2
-    max_p, max_a = r_p.abs().max(), r_a.abs().max()
+    max_p, max_a = p.abs_max(), a.abs_max()
     if not slack_grad:
         max_p, max_a = max_p.detach(), max_a.detach()
-    r_lower = (ratio_ap.detach() * r_p).mean() - r_p.mean() - penalty * max_p
-    r_upper = r_a.mean() - (ratio_pa.detach() * r_a).mean() + penalty_a * max_a
+    r_lower = p.weighted_mean(ratio_ap.detach()) - p.mean() - penalty * max_p
+    r_upper = a.mean() - a.weighted_mean(ratio_pa.detach()) + penalty_a * max_a
     regret = r_lower + r_upper
     return regret, {"regret": regret.item(), "regret_lower": r_lower.item(), "regret_upper": r_upper.item(),
                     "alpha": float(alpha), **({"alpha_antagonist": float(alpha_a)} if alpha_a is not None else {})}
+
+
+def _finite_sum(x: torch.Tensor, finite: torch.Tensor) -> torch.Tensor:
+    """The sum of ``x`` over its ``finite`` entries."""
+    return torch.where(finite, x, torch.zeros((), dtype=x.dtype)).sum()
 
 
 def _finite_mean(x: torch.Tensor) -> torch.Tensor:
     return x[torch.isfinite(x)].mean()
 
 
-def window_terms(r_p: torch.Tensor, r_a: torch.Tensor, own_logp_p: torch.Tensor, own_logp_a: torch.Tensor,
-                 clip: float) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
+def window_terms(r_p: torch.Tensor | Rewards, r_a: torch.Tensor | Rewards, own_logp_p: torch.Tensor,
+                 own_logp_a: torch.Tensor, clip: float) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
     """The authors' third and fourth pair losses (their pgail.py), with w = exp(r) / pi (an
     estimate of pi_E / pi under the optimal discriminator when r is g + the other policy's log-prob):
 
@@ -153,20 +264,14 @@ def window_terms(r_p: torch.Tensor, r_a: torch.Tensor, own_logp_p: torch.Tensor,
 
     w keeps its gradient (only the window's indicator is detached); samples outside the
     window are dropped, not clipped; non-finite entries are left out of every sum and mean.
-    ``own_logp_*``: each batch's log-probs under the policy that collected it, shaped to
-    broadcast with the rewards. A term with no sample in its window is NaN (0/0): the caller
-    leaves it out. Returns (l3, l4, stats)."""
-    def windowed(r: torch.Tensor, own_logp: torch.Tensor) -> tuple[torch.Tensor, int]:
-        w = torch.exp(r - own_logp.detach())
-        inside = ((w <= 1.0 + clip) & (w >= 1.0 - clip)).float().detach()
-        product = r * w * inside
-        finite = torch.isfinite(product)
-        return product[finite].sum() / inside[finite].sum(), int(inside.sum())
-
-    sum_a, in_a = windowed(r_a, own_logp_a)
-    sum_p, in_p = windowed(r_p, own_logp_p)
-    l3 = -sum_a + _finite_mean(r_p)
-    l4 = sum_p - _finite_mean(r_a)
+    ``own_logp_*``: each batch's log-probs under the policy that collected it (one per sample;
+    for an :class:`Outer` product, one per column). A term with no sample in its window is NaN
+    (0/0): the caller leaves it out. Returns (l3, l4, stats)."""
+    p, a = _rewards(r_p), _rewards(r_a)
+    sum_a, count_a, in_a = a.window(own_logp_a, clip)
+    sum_p, count_p, in_p = p.window(own_logp_p, clip)
+    l3 = -sum_a / count_a + p.finite_mean()
+    l4 = sum_p / count_p - a.finite_mean()
     return l3, l4, {"pair_window_antagonist": in_a, "pair_window_protagonist": in_p}
 
 
@@ -312,32 +417,28 @@ class PAGAR(Learner):
         # the reward of B_A is read off the J_IRL pass unless J_IRL sees a subsample of it
         subsampled = bool(c.reward_batch) and c.reward_batch < batch_a["obs"].shape[0]
         extra_batches = (batch_p, batch_a) if subsampled else (batch_p,)
-        outer = c.pair_broadcast == "outer"
-
-        def paired(r: torch.Tensor, logp: torch.Tensor) -> torch.Tensor:
-            """r + log pi as the authors' code pairs them: sample by sample, or (outer) r_i + log pi_j."""
-            return r[:, None] + logp[None, :] if outer else r + logp
-
-        def weights(x: torch.Tensor) -> torch.Tensor:
-            return x[None, :] if outer else x
+        log_pi = c.regret_reward == "log-pi"  # r1 = g + log pi_A on B_P, r2 = g + log pi_P on B_A
+        floor = LOG_FLOOR if log_pi and c.regret_floor else None
 
         def neg_regret(r_agent: torch.Tensor, r_extra: list[torch.Tensor], irl_stats: dict[str, float]):
             if c.multiplier_update == "before_step":  # c moves on this step's J_IRL, and this step uses it
                 self._move_multiplier(irl_stats["irl_loss"])
             r_p = r_extra[0]
             r_a = r_extra[1] if subsampled else r_agent
-            if c.regret_reward == "log-pi":  # r1 = g + log pi_A on B_P, r2 = g + log pi_P on B_A
-                r_p, r_a = paired(r_p, logp_a[:n_p]), paired(r_a, logp_p[n_p:])
-                if c.regret_floor:
-                    r_a = r_a.clamp(min=LOG_FLOOR)
-            elif outer:
-                r_p, r_a = r_p[:, None], r_a[:, None]
-            regret, regret_stats = regret_estimate(r_p, r_a, weights(ratio_ap), weights(ratio_pa), alpha, c.gamma,
+            if c.pair_broadcast == "outer":  # r_i + log pi_j: every reward with every log-prob and weight
+                l_p, l_a = (logp_a[:n_p], logp_p[n_p:]) if log_pi \
+                    else (torch.zeros_like(ratio_ap), torch.zeros_like(ratio_pa))
+                r_p, r_a = Outer(r_p, l_p), Outer(r_a, l_a, floor)
+            elif log_pi:
+                r_p, r_a = r_p + logp_a[:n_p], r_a + logp_p[n_p:]
+                if floor is not None:
+                    r_a = r_a.clamp(min=floor)
+            regret, regret_stats = regret_estimate(r_p, r_a, ratio_ap, ratio_pa, alpha, c.gamma,
                                                    c.regret_slack_grad, alpha_a)
             if c.pair_terms == "1+2":
                 return -self.multiplier * regret, regret_stats
             # the authors' terms 3 and 4, each only where finite (an empty window is 0/0)
-            l3, l4, window_stats = window_terms(r_p, r_a, weights(logp_p[:n_p]), weights(logp_a[n_p:]), c.clip)
+            l3, l4, window_stats = window_terms(r_p, r_a, logp_p[:n_p], logp_a[n_p:], c.clip)
             pair = -regret
             for name, term in (("pair_loss3", l3), ("pair_loss4", l4)):
                 finite = bool(torch.isfinite(term))
