@@ -352,7 +352,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the learner settings to start from (default ours, the learners' defaults; authors: the "
                         "PAGAR authors' MiniGrid code as settings); --set goes on top")
     p.add_argument("--train-curve", action="store_true",
-                   help="record the training episodes' return at every iteration (train_curve: the paper's plot)")
+                   help="record the training episodes' return at every iteration (train_curve: the paper's plot) "
+                        "and the learner's c, J_IRL and regret gradient share (learner_curve)")
     p.add_argument("--set", action="append", metavar="FIELD=VALUE",
                    help="override a field of the learner's config (repeatable), e.g. --set lr=3e-4")
     p.add_argument("--out", help="run directory (run.json, learner/, reward/, tb/)")

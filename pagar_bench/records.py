@@ -17,7 +17,9 @@ sweep deciding whether a cell is finished, the statistics and the publisher, and
    frames never decrease along the curve, protagonist frames never exceed all frames, and
    the curve runs from frame 0 to the run's frames and protagonist frames (the statistics
    read it at fractions of the budget); the optional ``train_curve`` (the training episodes'
-   return at each iteration) never goes back in protagonist frames nor past the run's; the optional ``transfer`` entries (a fresh agent on
+   return at each iteration) never goes back in protagonist frames nor past the run's, nor do the
+   optional ``learner_curve``'s (the learner's metrics at each iteration), whose columns are
+   equally long; the optional ``transfer`` entries (a fresh agent on
    the run's saved reward, :mod:`pagar_bench.transfer`) name registered tasks by their ids,
    one entry per task and protocol, with successes, rate and interval that agree.
 
@@ -57,7 +59,8 @@ class InvalidRunError(CorruptFileError):
 def run_record(run: Any, status: str, *, task: str, demo_task: str, demos: Any, fingerprint: str, learner: Any,
                curve: list[dict[str, Any]], resumes: list[dict[str, Any]], wall_time_s: float, peak_memory_mb: float,
                reproduce: dict[str, Any], final: dict[str, Any] | None = None, error: str | None = None,
-               train_curve: list[list[float]] | None = None) -> dict[str, Any]:
+               train_curve: list[list[float]] | None = None,
+               learner_curve: dict[str, list[float | None]] | None = None) -> dict[str, Any]:
     """The record of a run, as ``run.json`` holds it (the schema's fields, in this order).
 
     :param run: the run's :class:`~pagar_bench.training.RunConfig`
@@ -72,6 +75,9 @@ def run_record(run: Any, status: str, *, task: str, demo_task: str, demos: Any, 
     :param error: why the run stopped (a diverged run)
     :param train_curve: the training episodes' return at each iteration, ``[protagonist frames,
         return]`` (a run made with ``train_curve``; none: the record has no such field)
+    :param learner_curve: with ``train_curve``, the learner's metrics at each iteration, as
+        columns: ``protagonist_frames`` and each metric the learner reports (PAGAR's
+        ``multiplier``, ``irl_loss``, ``regret``, ``regret_grad_share``), None where not finite
     """
     record = {
         "schema": RUN_SCHEMA_ID,
@@ -109,6 +115,8 @@ def run_record(run: Any, status: str, *, task: str, demo_task: str, demos: Any, 
         record["error"] = error
     if train_curve is not None:
         record["train_curve"] = [list(p) for p in train_curve]
+    if learner_curve and len(learner_curve) > 1:  # protagonist frames and a metric at least
+        record["learner_curve"] = {k: list(v) for k, v in learner_curve.items()}
     return record
 
 
@@ -205,6 +213,15 @@ def validate_run(record: Any, what: str = "run record") -> dict[str, Any]:
     for i, (frames, _) in enumerate(record.get("train_curve", [])):
         if frames < previous or frames > record["protagonist_frames"]:
             raise bad(f"train_curve[{i}]", "protagonist frames go down or exceed the run's protagonist frames")
+        previous = frames
+    columns = record.get("learner_curve", {})
+    if len({len(v) for v in columns.values()}) > 1:
+        raise bad("learner_curve", "its columns differ in length")
+    previous = 0
+    for i, frames in enumerate(columns.get("protagonist_frames", [])):
+        if frames < previous or frames > record["protagonist_frames"]:
+            raise bad(f"learner_curve.protagonist_frames[{i}]",
+                      "protagonist frames go down or exceed the run's protagonist frames")
         previous = frames
     _check_transfer(record.get("transfer", []), bad)
     return record

@@ -16,6 +16,7 @@ import collections
 import dataclasses
 import functools
 import json
+import math
 import os
 import resource
 import shlex
@@ -94,6 +95,14 @@ class RunConfig:
 RECORDED_IF_SET = {"protocol": "ours", "train_curve": False}
 #: the most points of a run's ``train_curve`` (one an iteration: the first this many are kept)
 MAX_TRAIN_CURVE = 10_000
+#: the learner's metrics a run with ``train_curve`` also records at every iteration, in its
+#: ``learner_curve`` (those the learner reports: PAGAR's multiplier c, J_IRL, the regret and
+#: the regret's share of the reward's gradient; GAIL's and VAIL's J_IRL)
+LEARNER_CURVE_METRICS = {"multiplier": "reward/multiplier", "irl_loss": "reward/irl_loss",
+                         "regret": "reward/regret", "regret_grad_share": "reward/regret_grad_share"}
+#: the most iterations of a ``learner_curve`` (the first this many: the minigrid-authors suite's
+#: longest runs have 1000; the record stays well under MAX_RECORD_BYTES)
+MAX_LEARNER_CURVE = 2_000
 
 
 def default_eval_deterministic(task: str | Any) -> bool:
@@ -233,12 +242,13 @@ def read_checkpoint(directory: str | os.PathLike) -> dict[str, Any] | None:
                                f"this pagar-bench reads {CHECKPOINT_FORMAT_VERSION}")
     expected = {"format", "format_version", "run", "curve", "warnings", "resumes", "elapsed_s", "demos_fingerprint",
                 "frames"}
-    optional = {"train_curve", "train_recent"}  # a run recording its training episodes' returns
+    optional = {"train_curve", "train_recent", "learner_curve"}  # a run recording its training episodes' returns
     if not expected <= set(state) <= expected | optional:
         raise CorruptFileError(f"{where}: checkpoint fields {sorted(state)} are not {sorted(expected)}"[:300])
     state["run"] = run_config_from_dict(state["run"], where)
     _check_curve(state["curve"], where)
     _check_train_curve(state.get("train_curve", []), state.get("train_recent", []), where)
+    _check_learner_curve(state.get("learner_curve", {}), where)
     if (not isinstance(state["warnings"], dict) or len(state["warnings"]) > 64
             or not all(isinstance(k, str) and check_int(v, "warnings", 0, 10**15, where) >= 0
                        for k, v in state["warnings"].items())):
@@ -278,6 +288,20 @@ def _check_train_curve(points: Any, recent: Any, where: str) -> None:
         raise CorruptFileError(f"{where}: train_recent must be a list of returns")
 
 
+def _check_learner_curve(columns: Any, where: str) -> None:
+    if (not isinstance(columns, dict) or len(columns) > 1 + len(LEARNER_CURVE_METRICS)
+            or not set(columns) <= {"protagonist_frames", *LEARNER_CURVE_METRICS}
+            or not all(isinstance(v, list) and len(v) <= MAX_LEARNER_CURVE
+                       and all(x is None or is_number(x) for x in v) for v in columns.values())
+            or len({len(v) for v in columns.values()}) > 1):
+        raise CorruptFileError(f"{where}: learner_curve must map metric names to equally long lists of numbers")
+
+
+def _six_digits(value: Any) -> float | None:
+    """``value`` to 6 significant digits; None when it is not a finite number."""
+    return float(f"{value:.6g}") if is_number(value) and math.isfinite(value) else None
+
+
 class TrainCurve:
     """The training episodes' return at every iteration, as the PAGAR authors' logs have it
     (their plots' y): the mean env return of the protagonist's episodes that ended during the
@@ -285,9 +309,13 @@ class TrainCurve:
     episode per env when fewer ended (torch-ac's ``keep = max(done, procs)``); one point
     ``[protagonist_frames, return]`` per iteration, the first :data:`MAX_TRAIN_CURVE` kept."""
 
-    def __init__(self, n_envs: int, points: list[list[float]] | None = None, recent: list[float] | None = None):
+    def __init__(self, n_envs: int, points: list[list[float]] | None = None, recent: list[float] | None = None,
+                 learner_columns: dict[str, list[float | None]] | None = None):
         self.points = [list(p) for p in points or []]
         self.recent = collections.deque(recent if recent is not None else [0.0] * n_envs, maxlen=n_envs)
+        #: the learner curve: protagonist frames and each of LEARNER_CURVE_METRICS the learner
+        #: reported at its first iteration, one entry per iteration (None: not finite, or not reported)
+        self.learner_columns = {k: list(v) for k, v in (learner_columns or {}).items()}
 
     def add(self, learner: Any) -> None:
         returns = learner.agents[0].stats.drained
@@ -295,9 +323,19 @@ class TrainCurve:
         value = float(np.mean(returns)) if len(returns) >= self.recent.maxlen else float(np.mean(self.recent))
         if len(self.points) < MAX_TRAIN_CURVE:
             self.points.append([learner.protagonist_frames, round(value, 6)])
+        metrics = getattr(learner, "metrics", None) or {}
+        if not self.learner_columns:
+            self.learner_columns = {"protagonist_frames": [], **{name: [] for name, key in LEARNER_CURVE_METRICS.items()
+                                                                 if key in metrics}}
+        if len(self.learner_columns["protagonist_frames"]) < MAX_LEARNER_CURVE:
+            self.learner_columns["protagonist_frames"].append(learner.protagonist_frames)
+            for name, column in self.learner_columns.items():
+                if name != "protagonist_frames":
+                    column.append(_six_digits(metrics.get(LEARNER_CURVE_METRICS[name])))
 
     def state(self) -> dict[str, Any]:
-        return {"train_curve": [list(p) for p in self.points], "train_recent": list(self.recent)}
+        return {"train_curve": [list(p) for p in self.points], "train_recent": list(self.recent),
+                "learner_curve": {k: list(v) for k, v in self.learner_columns.items()}}
 
 
 def _save_checkpoint(out_dir: Path, learner, state: dict[str, Any]) -> None:
@@ -379,7 +417,8 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
     train_curve = None
     if run.train_curve:
         train_curve = TrainCurve(getattr(learner.config, "n_envs", 1), saved.get("train_curve") if saved else None,
-                                 saved.get("train_recent") if saved else None)
+                                 saved.get("train_recent") if saved else None,
+                                 saved.get("learner_curve") if saved else None)
     tb = None
     if out_dir is not None and tensorboard:
         tb = _TensorBoard(out_dir / "tb")
@@ -432,7 +471,8 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
                                      "torch_deterministic_algorithms": torch.are_deterministic_algorithms_enabled(),
                                      "device": "cpu"},
                           final=final, error=error,
-                          train_curve=train_curve.points if train_curve is not None else None)
+                          train_curve=train_curve.points if train_curve is not None else None,
+                          learner_curve=train_curve.learner_columns if train_curve is not None else None)
 
     try:
         if saved is None:

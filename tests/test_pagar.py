@@ -2,6 +2,7 @@
 loss it enters, the protagonist's off-policy term, and the policies' reward."""
 
 import copy
+import json
 import math
 
 import pytest
@@ -294,3 +295,115 @@ def test_reward_first_is_the_default_over_discriminators_not_over_firl():
     assert PAGARConfig.for_task(task, irl="gail").reward_first and PAGARConfig.for_task(task, irl="vail").reward_first
     assert not PAGARConfig.for_task(task, irl="firl").reward_first  # f-IRL's own order: reward after the policy
     assert not PAGARConfig.for_task(task, irl="gail", reward_first=False).reward_first
+
+
+# ------------------------------------------------------------ c, J_IRL and the regret's gradient share
+
+def test_the_gradient_shares_are_the_norms_of_each_parts_gradient():
+    w = torch.nn.Parameter(torch.tensor([1.0, -2.0]))
+    unused = torch.nn.Parameter(torch.zeros(3))  # a reward parameter neither part reaches
+    optimizer = torch.optim.SGD([w, unused], lr=0.1)
+    regret_part = 4.0 * w[0]             # its gradient (4, 0)
+    loss = 3.0 * w.sum() + regret_part   # J_IRL's gradient (3, 3)
+    shares = PAGAR._gradient_shares(optimizer, loss, regret_part)
+    assert shares["regret_grad_norm"] == pytest.approx(4.0)
+    assert shares["irl_grad_norm"] == pytest.approx(3.0 * math.sqrt(2.0))
+    assert shares["regret_grad_share"] == pytest.approx(4.0 / (4.0 + 3.0 * math.sqrt(2.0)))
+    assert w.grad is None  # the step's own gradient is left to the step
+    loss.backward()  # the graph is still there
+    assert shares == PAGAR._gradient_shares(optimizer, 3.0 * w.sum() + 4.0 * w[0], 4.0 * w[0])
+    assert math.isnan(PAGAR._gradient_shares(optimizer, 0.0 * w.sum(), 0.0 * w[0])["regret_grad_share"])
+
+
+@pytest.mark.parametrize("irl", ["gail", "vail"])
+def test_the_regret_part_of_the_reward_gradient_scales_with_c_and_the_irl_part_does_not(irl):
+    # one reward step, taken first: both learners step from the same reward on the same batches,
+    # the regret part of the loss is c (-Regret_hat), so its gradient's norm is c's ratio
+    metrics = []
+    for c in (0.5, 0.05):
+        learner = PAGAR(TASK, demos=2, seed=0, irl=irl, **tiny("pagar-gail", adaptive=False, multiplier=c))
+        metrics.append(learner._iteration())
+    big, small = metrics
+    assert big["reward/regret_grad_norm"] == pytest.approx(10.0 * small["reward/regret_grad_norm"], rel=1e-4)
+    assert big["reward/irl_grad_norm"] == pytest.approx(small["reward/irl_grad_norm"], rel=1e-5)
+    for m in metrics:
+        norm_r, norm_i = m["reward/regret_grad_norm"], m["reward/irl_grad_norm"]
+        assert norm_r > 0 and norm_i > 0 and m["reward/regret_grad_share"] == pytest.approx(norm_r / (norm_r + norm_i))
+    assert big["reward/multiplier"] == pytest.approx(0.5) and small["reward/multiplier"] == pytest.approx(0.05)
+
+
+def test_measuring_the_gradient_share_leaves_the_training_unchanged(monkeypatch):
+    from digests import learner_digest
+
+    def two_iterations():
+        learner = _learner(reward_steps=2)
+        learner.learn(2 * 128)
+        return learner_digest(learner), learner.metrics
+
+    measured, metrics = two_iterations()
+    monkeypatch.setattr(PAGAR, "_gradient_shares", staticmethod(lambda *a: {}))
+    unmeasured, plain = two_iterations()
+    assert measured == unmeasured and "reward/regret_grad_share" in metrics and "reward/regret_grad_share" not in plain
+
+
+def test_a_run_with_train_curve_records_c_j_irl_and_the_regret_share_at_every_iteration(tmp_path):
+    from pagar_bench import training
+    from pagar_bench.records import validate_run
+
+    config = tiny("pagar-gail", multiplier=1e-3, c_min=1e-5, c_max=1.0, delta=1.2)
+    run = training.RunConfig(algo="pagar-gail", task=TASK, demos=1, frames=4 * 128, seed=0, eval_every=512,
+                             eval_episodes=1, final_eval_episodes=1, overrides=config, train_curve=True)
+    record = training.train(run, tmp_path / "run", tensorboard=False)
+    learner = record.pop("_learner")
+    columns = record["learner_curve"]
+    assert set(columns) == {"protagonist_frames", "multiplier", "irl_loss", "regret", "regret_grad_share"}
+    assert columns["protagonist_frames"] == [p[0] for p in record["train_curve"]] == [64, 128, 192, 256]
+    # one reward step an iteration, c moved after it: log c_k = log c_{k-1} + delta - J_IRL_k (within bounds)
+    c = 1e-3
+    for multiplier, irl_loss in zip(columns["multiplier"], columns["irl_loss"]):
+        c = min(1.0, max(1e-5, c * math.exp(1.2 - irl_loss)))
+        assert multiplier == pytest.approx(c, rel=1e-4)
+    assert len(set(columns["multiplier"])) == 4  # c moved every iteration
+    assert all(0 < s < 1 for s in columns["regret_grad_share"])
+    last = learner.metrics
+    for name in ("multiplier", "irl_loss", "regret", "regret_grad_share"):
+        assert columns[name][-1] == pytest.approx(last[f"reward/{name}"], rel=1e-5)
+    saved = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert saved["learner_curve"] == columns
+    validate_run(saved)
+
+
+def test_the_learner_curve_field_is_checked():
+    from synthetic_runs import make_record
+    from pagar_bench.records import InvalidRunError, validate_run
+
+    record = make_record(task=TASK, algo="pagar-gail", seed=0, demos=1, frames=4096, protagonist_share=0.5)
+    good = {"protagonist_frames": [1024, 2048], "multiplier": [0.1, None], "irl_loss": [1.2, 1.3]}
+    validate_run({**record, "learner_curve": good})
+    for bad in ({**good, "irl_loss": [1.2]}, {**good, "protagonist_frames": [2048, 1024]},
+                {**good, "protagonist_frames": [1024, 10**9]}, {**good, "irl_loss": ["x", 1.0]}):
+        with pytest.raises(InvalidRunError, match="learner_curve"):
+            validate_run({**record, "learner_curve": bad})
+
+
+def test_the_checkpoint_keeps_the_learner_curve():
+    from pagar_bench.errors import CorruptFileError
+    from pagar_bench.training import TrainCurve, _check_learner_curve
+
+    class Learner:
+        protagonist_frames = 64
+        metrics = {"reward/irl_loss": 1.25, "reward/multiplier": float("inf"), "reward/alpha": 0.1}
+        agents = [type("Agent", (), {"stats": type("Stats", (), {"drained": [1.0]})()})()]
+
+    curve = TrainCurve(1)
+    curve.add(Learner())
+    state = curve.state()["learner_curve"]
+    assert state == {"protagonist_frames": [64], "multiplier": [None], "irl_loss": [1.25]}
+    _check_learner_curve(state, "state.json")
+    resumed = TrainCurve(1, learner_columns=state)
+    Learner.protagonist_frames = 128
+    resumed.add(Learner())
+    assert resumed.learner_columns["protagonist_frames"] == [64, 128]
+    for bad in ({"protagonist_frames": [64], "irl_loss": []}, {"alpha": [0.1]}, {"irl_loss": ["x"]}, [1.0]):
+        with pytest.raises(CorruptFileError, match="learner_curve"):
+            _check_learner_curve(bad, "state.json")

@@ -420,7 +420,14 @@ class PAGAR(Learner):
         log_pi = c.regret_reward == "log-pi"  # r1 = g + log pi_A on B_P, r2 = g + log pi_P on B_A
         floor = LOG_FLOOR if log_pi and c.regret_floor else None
 
+        regret_part: list[torch.Tensor] = []  # this step's regret loss, for the gradient share
+
         def neg_regret(r_agent: torch.Tensor, r_extra: list[torch.Tensor], irl_stats: dict[str, float]):
+            loss, loss_stats = _neg_regret(r_agent, r_extra, irl_stats)
+            regret_part[:] = [loss]
+            return loss, loss_stats
+
+        def _neg_regret(r_agent: torch.Tensor, r_extra: list[torch.Tensor], irl_stats: dict[str, float]):
             if c.multiplier_update == "before_step":  # c moves on this step's J_IRL, and this step uses it
                 self._move_multiplier(irl_stats["irl_loss"])
             r_p = r_extra[0]
@@ -452,15 +459,43 @@ class PAGAR(Learner):
         stats: dict[str, float] = {}
         self.irl.start_iteration()
         step = reward_stepper(self)
-        for _ in range(c.reward_steps):
+        shares: dict[str, float] = {}
+
+        def measured_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, key: str) -> bool:
+            # the iteration's last reward step: how much of its gradient the regret makes
+            shares.update(self._gradient_shares(optimizer, loss, regret_part[0]))
+            return step(optimizer, loss, key)
+
+        for i in range(c.reward_steps):
             # one step at a time so that c moves after each reward step, as the dual ascent says
             stats = reward_steps(self.irl, self.reward_optimizer, self.expert, batch_a, c, self.generator,
-                                 step, steps=1, extra_loss=neg_regret, extra_batches=extra_batches,
-                                 clamp_rewards=c.regret_clamp)
+                                 measured_step if i == c.reward_steps - 1 else step, steps=1,
+                                 extra_loss=neg_regret, extra_batches=extra_batches, clamp_rewards=c.regret_clamp)
             if c.multiplier_update == "after_step":
                 self._move_multiplier(stats["irl_loss"])
+        stats.update(shares)
         stats["multiplier"] = self.multiplier
         return stats
+
+    @staticmethod
+    def _gradient_shares(optimizer: torch.optim.Optimizer, loss: torch.Tensor,
+                         regret_loss: torch.Tensor) -> dict[str, float]:
+        """The norms of the reward's gradient from the regret part of ``loss`` (c times the
+        negated regret, with terms 3 and 4 where they enter) and from the rest (J_IRL, with VAIL's
+        and the gradient penalty's terms), before any clipping, and the regret's share
+        ||g_regret|| / (||g_regret|| + ||g_IRL||) (NaN when both are 0 or either is not finite).
+        Two extra backward passes of this step's graph; the step itself is untouched."""
+        params = [p for group in optimizer.param_groups for p in group["params"] if p.requires_grad]
+        g_regret = torch.autograd.grad(regret_loss, params, retain_graph=True, allow_unused=True)
+        g_total = torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
+        zero = torch.zeros(())
+        with torch.no_grad():
+            n_regret = torch.sqrt(sum(((g if g is not None else zero) ** 2).sum() for g in g_regret))
+            n_irl = torch.sqrt(sum((((t if t is not None else zero) - (g if g is not None else zero)) ** 2).sum()
+                                   for t, g in zip(g_total, g_regret)))
+            both = float(n_regret + n_irl)
+            share = float(n_regret) / both if math.isfinite(both) and both > 0 else math.nan
+        return {"regret_grad_norm": float(n_regret), "irl_grad_norm": float(n_irl), "regret_grad_share": share}
 
     @property
     def reward(self) -> LearnedReward:
