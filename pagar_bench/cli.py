@@ -262,7 +262,7 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         report = transfer_pass(args.results, task=args.task, of_task=args.of_task, workers=args.workers,
                                frames=args.frames, episodes=args.episodes, progress=not args.no_progress)
     except KeyboardInterrupt:
-        print(f"\npagar-bench: transfer interrupted; the measurements that landed are in their records, "
+        print("\npagar-bench: transfer interrupted; the measurements that landed are in their records, "
               "the same command carries on", file=sys.stderr)
         return 130
     print(f"transfer: {len(report.measured)} run(s) measured this time, {len(report.already)} measured before, "

@@ -30,7 +30,7 @@ from typing import Any, Callable
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.files import directory_lock, write_json_atomic
 from pagar_bench.provenance import git_commit, git_dirty
-from pagar_bench.records import TRANSFER_PROTOCOL, InvalidRunError, load_run, record_cell_name, validate_run
+from pagar_bench.records import TRANSFER_PROTOCOL, load_run, record_cell_name, validate_run
 from pagar_bench.store import (check_reward, load_records_with_paths, output_lock, reward_path, runs_folder,
                                transfer_key)
 from pagar_bench.tasks import spec

@@ -188,8 +188,6 @@ def _save_ant_actor(folder, weight):
 
 
 def test_antmaze_expert_steers_the_shipped_ant_actor_toward_the_planners_target(tmp_path):
-    from safetensors.numpy import save_file
-
     from pagar_bench.experts.continuous import AntMazeWaypoints, ant_observation_turned
     from pagar_bench.experts.locomotion import ExpertNotTrainedError, MLPActor
 
