@@ -280,9 +280,15 @@ def _explicit(g: torch.Tensor, l: torch.Tensor, floor: float | None) -> torch.Te
 
 
 # a floor at the median of r_ij = g_i + l_j: half the entries floored (their gradient is 0)
+# Outer makes the matrix a block of rows at a time: one block, or blocks of 2 rows (60 entries)
+BLOCKS = pytest.mark.parametrize("block", [1 << 16, 60])
+
+
+@BLOCKS
 @pytest.mark.parametrize("floor", [None, "median"])
 @pytest.mark.parametrize("slack_grad", [False, True])
-def test_outer_is_the_explicit_broadcast_in_regret_estimate_value_and_gradient(floor, slack_grad):
+def test_outer_is_the_explicit_broadcast_in_regret_estimate_value_and_gradient(monkeypatch, floor, slack_grad, block):
+    monkeypatch.setattr(pagar_module, "OUTER_BLOCK", block)
     g_p, l_p, _, ratio_ap = _outer_inputs(0)
     g_a, l_a, _, ratio_pa = _outer_inputs(1, n=25, m=35)
     floor_a = float(_explicit(g_a, l_a, None).median()) if floor else None
@@ -309,8 +315,10 @@ def test_outer_is_the_explicit_broadcast_in_regret_estimate_value_and_gradient(f
         assert grads[0][0].abs().max() > 0
 
 
+@BLOCKS
 @pytest.mark.parametrize("floor", [None, "median"])
-def test_outer_is_the_explicit_broadcast_in_window_terms_value_and_gradient(floor):
+def test_outer_is_the_explicit_broadcast_in_window_terms_value_and_gradient(monkeypatch, floor, block):
+    monkeypatch.setattr(pagar_module, "OUTER_BLOCK", block)
     g_p, l_p, own_p, _ = _outer_inputs(2)
     g_a, l_a, own_a, _ = _outer_inputs(3, n=25, m=35)
     floor_a = float(_explicit(g_a, l_a, None).median()) if floor else None
@@ -332,24 +340,35 @@ def test_outer_is_the_explicit_broadcast_in_window_terms_value_and_gradient(floo
     assert gp_o.abs().min() > 0
 
 
-def test_outer_leaves_non_finite_entries_out_of_the_window_terms_with_their_gradient():
-    # a log-prob of -inf makes a column of r_ij = -inf: the broadcast leaves it out of the values
-    # but its gradient is NaN (0 * inf through exp); Outer's values and gradient are those of the
-    # broadcast without that column
-    g = torch.tensor([0.5, -1.0, 2.0], dtype=torch.float64)
-    l = torch.tensor([0.0, -0.3, -math.inf], dtype=torch.float64)
+@pytest.mark.parametrize("block", [1 << 16, 3])  # one block, or a row a block (only the bad one's slow)
+@pytest.mark.parametrize("bad", [-math.inf, 800.0])
+@pytest.mark.parametrize("where", ["log-prob", "reward"])
+def test_outer_leaves_non_finite_entries_out_of_the_window_terms_with_their_gradient(monkeypatch, bad, where, block):
+    # -inf in a log-prob or a reward makes a column or row of r_ij = -inf, 800 one of w_ij =
+    # exp(r - own) = inf: the broadcast leaves their products out of the values, but its gradient
+    # is NaN (0 * inf through exp); Outer's values are the broadcast's and its gradient that of
+    # the finite products alone
+    monkeypatch.setattr(pagar_module, "OUTER_BLOCK", block)
+    g = torch.tensor([0.5, -1.0, 2.0 if where == "log-prob" else bad], dtype=torch.float64)
+    l = torch.tensor([0.0, -0.3, bad if where == "log-prob" else 0.2], dtype=torch.float64)
     own = torch.tensor([0.4, 0.1, 0.0], dtype=torch.float64)
     out = []
-    for r_of in (lambda g: Outer(g, l), lambda g: _explicit(g, l, None), lambda g: _explicit(g, l[:2], None)):
+    for outer in (True, False):
         gg = g.clone().requires_grad_(True)
-        r = r_of(gg)
-        logp = own if isinstance(r, Outer) else own[None, : r.shape[1]]
+        r, logp = (Outer(gg, l), own) if outer else (_explicit(gg, l, None), own[None, :])
         l3, l4, _ = window_terms(r, r, logp, logp, clip=0.5)
-        (l3 + 2.0 * l4).backward()
+        (l3 + 2.0 * l4).backward()  # with r_P = r_A: the window's mean minus the finite entries' mean
         out.append((l3.item(), l4.item(), gg.grad))
-    (outer, with_inf, without) = out
-    assert outer[:2] == pytest.approx(with_inf[:2]) and outer[:2] == pytest.approx(without[:2])
-    assert torch.isnan(with_inf[2]).all() and torch.allclose(outer[2], without[2]) and outer[2].abs().min() > 0
+    gg = g.clone().requires_grad_(True)
+    r, own_ij = _explicit(gg, l, None), own[None, :].expand(3, 3)
+    with torch.no_grad():
+        w = torch.exp(r - own_ij)
+        counted = (w <= 1.5) & (w >= 0.5) & torch.isfinite(r * w)
+    inside = r[counted]  # the finite products alone, indexed before exp
+    (inside * torch.exp(inside - own_ij[counted])).sum().div(counted.sum()).sub(r[torch.isfinite(r)].mean()).backward()
+    (outer, broadcast) = out
+    assert outer[:2] == pytest.approx(broadcast[:2]) and torch.isnan(broadcast[2]).any()
+    assert torch.allclose(outer[2], gg.grad) and torch.isfinite(outer[2]).all()
 
 
 def test_outer_keeps_the_n_by_n_products_out_of_the_graph():
@@ -362,11 +381,9 @@ def test_outer_keeps_the_n_by_n_products_out_of_the_graph():
         if fn is None or fn in seen:
             continue
         seen.add(fn)
-        for name in dir(fn):
-            if name.startswith("_saved_"):
-                saved = getattr(fn, name)
-                if isinstance(saved, torch.Tensor):
-                    assert saved.numel() <= 64, (fn, name)
+        saved = [getattr(fn, name) for name in dir(fn) if name.startswith("_saved_")]
+        saved += list(getattr(fn, "saved_tensors", ()))  # a custom Function's
+        assert all(t.numel() <= 64 for t in saved if isinstance(t, torch.Tensor)), fn
         stack.extend(f for f, _ in fn.next_functions)
 
 

@@ -142,73 +142,135 @@ class PerSample:
         return product[finite].sum(), inside[finite].sum(), int(inside.sum())
 
 
+class _Given(torch.autograd.Function):
+    """``value`` as a function of ``g`` whose gradient is ``grad`` (both computed already)."""
+
+    @staticmethod
+    def forward(ctx, g: torch.Tensor, value: torch.Tensor, grad: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(grad)
+        return value.clone()
+
+    @staticmethod
+    def backward(ctx, out: torch.Tensor):
+        (grad,) = ctx.saved_tensors
+        return out * grad, None, None
+
+
 class Outer:
     """The N x M rewards r_ij = g_i + l_j (floored at ``floor`` where given) of the authors'
     broadcast: reward i of the discriminator with log-prob and weight j of the batch. Only
     ``g`` has a gradient; each reading is computed on the matrix without autograd and given
     its exact gradient in g (a sum over j for each i), so the N x M products never enter the
     graph (the same values and first derivatives as the broadcast tensors, at O(N) memory in
-    the graph)."""
+    the graph). The matrix is never held whole: each reading makes it a block of rows at a
+    time (:data:`OUTER_BLOCK` entries, which stay in cache), with float 0/1 masks (boolean
+    ones cost several times as much on a CPU); a block with an entry that is not finite takes
+    the slower exact path, which leaves the entry out."""
 
     def __init__(self, g: torch.Tensor, l: torch.Tensor, floor: float | None = None):
         self.g, self.l, self.floor = g, l.detach(), floor
-        with torch.no_grad():
-            raw = g.detach()[:, None] + self.l[None, :]
-            # where the floor passes the gradient: torch's clamp passes it at raw == floor too
-            self.kept = raw >= floor if floor is not None else None
-            self.matrix = raw.clamp(min=floor) if floor is not None else raw
-        self.n = self.matrix.numel()
+        self.shape = (g.shape[0], self.l.shape[0])
+        self.n = self.shape[0] * self.shape[1]
+        self._finite: bool | None = None
 
-    def _kept(self, mask: torch.Tensor) -> torch.Tensor:
-        """``mask`` where the entry's gradient reaches g."""
-        return mask if self.kept is None else mask & self.kept
+    def _blocks(self):
+        """(r, kept) for each block of rows: r the block of the matrix, kept 1 where the
+        entry's gradient reaches g (torch's clamp passes it at raw == floor too; None: everywhere)."""
+        g = self.g.detach()
+        step = max(1, OUTER_BLOCK // max(1, self.shape[1]))
+        for start in range(0, self.shape[0], step):
+            raw = g[start:start + step, None] + self.l[None, :]
+            if self.floor is None:
+                yield raw, None
+            else:
+                yield raw.clamp(min=self.floor), (raw >= self.floor).to(raw.dtype)
+
+    @property
+    def finite(self) -> bool:
+        """Whether every r_ij is finite (a NaN or inf entry makes a block's sum one)."""
+        if self._finite is None:
+            with torch.no_grad():
+                self._finite = all(bool(torch.isfinite(r.sum())) for r, _ in self._blocks())
+        return self._finite
 
     def _with_grad(self, value: torch.Tensor, grad: torch.Tensor) -> torch.Tensor:
         """``value``, whose gradient in g is ``grad``."""
-        return value + (grad * (self.g - self.g.detach())).sum()
+        return _Given.apply(self.g, value, grad)
+
+    def _reduce(self, block) -> tuple[torch.Tensor, torch.Tensor]:
+        """The sum over the blocks of ``block(r, kept)``'s value (a scalar or a vector of them)
+        and its gradient rows, concatenated."""
+        with torch.no_grad():
+            values, grads = zip(*(block(r, kept) for r, kept in self._blocks()))
+            return torch.stack(values).sum(0), torch.cat(grads)
 
     def weighted_mean(self, w: torch.Tensor) -> torch.Tensor:
         """mean_ij r_ij w_j."""
         w = w.detach()
-        with torch.no_grad():
-            value = (self.matrix * w[None, :]).mean()
-            grad = (w.sum().expand_as(self.g) if self.kept is None else self.kept.to(w.dtype) @ w) / self.n
-        return self._with_grad(value, grad)
+
+        def block(r, kept):
+            return (r * w).sum(), w.sum().expand(r.shape[0]) if kept is None else kept @ w
+
+        value, grad = self._reduce(block)
+        return self._with_grad(value / self.n, grad / self.n)
 
     def mean(self) -> torch.Tensor:
-        return self.weighted_mean(torch.ones_like(self.l))
+        def block(r, kept):
+            return r.sum(), torch.full_like(r[:, 0], r.shape[1]) if kept is None else kept.sum(1)
+
+        value, grad = self._reduce(block)
+        return self._with_grad(value / self.n, grad / self.n)
 
     def finite_mean(self) -> torch.Tensor:
         """The mean of the finite r_ij."""
-        with torch.no_grad():
-            finite = torch.isfinite(self.matrix)
-            count = finite.sum()
-            value = _finite_sum(self.matrix, finite) / count
-            grad = self._kept(finite).sum(1).to(self.matrix.dtype) / count
-        return self._with_grad(value, grad)
+        if self.finite:
+            return self.mean()
+
+        def block(r, kept):
+            finite = torch.isfinite(r)
+            counted = finite.to(r.dtype) if kept is None else finite.to(r.dtype) * kept
+            return torch.stack([_finite_sum(r, finite), finite.sum().to(r.dtype)]), counted.sum(1)
+
+        totals, grad = self._reduce(block)  # (sum, count) summed over the blocks
+        return self._with_grad(totals[0] / totals[1], grad / totals[1])
 
     def abs_max(self) -> torch.Tensor:
         """max_ij |r_ij|, its gradient shared evenly by the entries that attain it (as torch's max)."""
         with torch.no_grad():
-            size = self.matrix.abs()
-            value = size.max()
-            top = size == value
-            grad = torch.where(self._kept(top), self.matrix.sign(), torch.zeros((), dtype=size.dtype)).sum(1)
-        return self._with_grad(value, grad / top.sum())
+            value = torch.stack([r.abs().max() for r, _ in self._blocks()]).max()
+
+        def block(r, kept):
+            top = (r.abs() == value).to(r.dtype)
+            return top.sum(), ((top if kept is None else top * kept) * r.sign()).sum(1)
+
+        ties, grad = self._reduce(block)
+        return self._with_grad(value, grad / ties)
 
     def window(self, own_logp: torch.Tensor, clip: float) -> tuple[torch.Tensor, torch.Tensor, int]:
         """:meth:`PerSample.window` of the matrix, w_ij = exp(r_ij - own_logp_j)."""
-        with torch.no_grad():
-            w = torch.exp(self.matrix - own_logp.detach()[None, :])
-            inside = (w <= 1.0 + clip) & (w >= 1.0 - clip)
-            product = self.matrix * w * inside
-            finite = torch.isfinite(product)
-            counted = inside & finite
-            value = _finite_sum(product, finite)
-            # d(r w)/dg_i = w (1 + r), r = g_i + l_j (no gradient where floored)
-            grad = torch.where(self._kept(counted), w * (1.0 + self.matrix), torch.zeros((), dtype=w.dtype)).sum(1)
-            count = counted.to(w.dtype).sum()
-        return self._with_grad(value, grad), count, int(inside.sum())
+        own = own_logp.detach()[None, :]
+
+        def block(r, kept):
+            w = torch.exp(r - own)
+            inside = ((w <= 1.0 + clip) & (w >= 1.0 - clip)).to(w.dtype)
+            if bool(torch.isfinite(r.sum())) and bool(torch.isfinite(w.sum())):  # every product finite
+                w_in = w * inside
+                value, count = (r * w_in).sum(), inside.sum()
+                d = w_in * (1.0 + r)  # d(r w)/dg_i = w (1 + r), r = g_i + l_j (no gradient where floored)
+            else:
+                product = r * w * inside
+                finite = torch.isfinite(product)
+                counted = inside.bool() & finite
+                value, count = _finite_sum(product, finite), counted.to(w.dtype).sum()
+                d = torch.where(counted, w * (1.0 + r), torch.zeros((), dtype=w.dtype))
+            return torch.stack([value, count, inside.sum()]), (d if kept is None else d * kept).sum(1)
+
+        (value, count, size), grad = self._reduce(block)
+        return self._with_grad(value, grad), count, int(size)
+
+
+#: entries of an :class:`Outer` block (rows of the N x M matrix made at once): 256 KB of float32
+OUTER_BLOCK = 1 << 16
 
 
 Rewards = Union[PerSample, Outer]
