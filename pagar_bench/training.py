@@ -458,7 +458,7 @@ def train(run: RunConfig, out: str | os.PathLike | None = None, *, progress: boo
     result = record("finished", {k: v for k, v in final.to_dict().items() if k != "seeds"})
     if out_dir is not None:
         learner.save(out_dir / "learner")
-        learner.reward.save(out_dir / "reward")
+        learner.export_reward().save(out_dir / "reward")
         write_json_atomic(out_dir / "run.json", result, indent=1)  # the commit point
         shutil.rmtree(out_dir / CHECKPOINT_DIR, ignore_errors=True)
     result["_learner"] = learner

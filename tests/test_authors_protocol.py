@@ -120,7 +120,7 @@ def _multipliers_used(monkeypatch, learner: PAGAR, irl_losses: list[float]) -> l
     used, losses = [], iter(irl_losses)
 
     def fake_reward_steps(irl, optimizer, expert, agent, config, generator, step, *, steps, extra_loss,
-                          extra_batches, clamp_rewards=True):
+                          extra_batches, clamp_rewards=True, draw=None):
         stats = {"irl_loss": next(losses)}
         r_agent = torch.zeros(agent["obs"].shape[0], requires_grad=True)
         r_extra = [torch.zeros(b["obs"].shape[0], requires_grad=True) for b in extra_batches]
@@ -224,7 +224,7 @@ def test_the_pair_losses_are_the_authors_code_on_the_same_batch_value_and_gradie
     ours = {}
 
     def fake_reward_steps(irl, optimizer, expert, agent, config, generator, step, *, steps, extra_loss,
-                          extra_batches, clamp_rewards=True):
+                          extra_batches, clamp_rewards=True, draw=None):
         assert not clamp_rewards
         g_a, g_p = g_a0.clone().requires_grad_(True), g_p0.clone().requires_grad_(True)
         loss, stats = extra_loss(g_a, [g_p], {"irl_loss": 1.0})

@@ -59,7 +59,7 @@ def test_reward_loss_is_minus_c_times_regret_with_ratios_of_the_current_policies
     captured = {}
 
     def fake_reward_steps(irl, optimizer, expert, agent, config, generator, step, *, steps, extra_loss,
-                          extra_batches, clamp_rewards=True):
+                          extra_batches, clamp_rewards=True, draw=None):
         r_agent = torch.zeros(agent["obs"].shape[0], requires_grad=True)
         r_extra = [torch.zeros(b["obs"].shape[0], requires_grad=True) for b in extra_batches]
         loss, stats = extra_loss(r_agent, r_extra, {"irl_loss": 1.0})

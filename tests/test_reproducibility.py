@@ -41,6 +41,8 @@ BUDGETS = {  # (frames, overrides): the tiny settings a little longer, every los
     "pagar-firl": (768, tiny("pagar-firl", epochs=2)),  # each reward step fits f-IRL's classifier 20 times
     "gail": (768, tiny("gail", epochs=2, reward_steps=2)),
     "vail": (768, tiny("vail", epochs=2, reward_steps=2)),
+    "airl": (768, tiny("airl", epochs=2, reward_steps=2)),
+    "pagar-airl": (768, tiny("pagar-airl", epochs=2, reward_steps=2)),
     "f-irl": (768, tiny("f-irl", epochs=2, reward_steps=2, classifier_steps=4, classifier_batch=64)),
     "iq-learn": (384, tiny("iq-learn", learning_starts=128, iteration_frames=64)),
 }

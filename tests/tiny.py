@@ -13,6 +13,7 @@ PPO_TINY: dict[str, Any] = dict(n_envs=2, n_steps=32, minibatch_size=32, epochs=
 
 TINY_BY_ALGO: dict[str, dict[str, Any]] = {
     "gail": PPO_TINY, "vail": PPO_TINY, "pagar-gail": PPO_TINY, "pagar-vail": PPO_TINY, "pagar-firl": PPO_TINY,
+    "airl": PPO_TINY, "pagar-airl": PPO_TINY,
     "f-irl": dict(n_envs=2, n_steps=32, minibatch_size=32, epochs=1, classifier_steps=2, classifier_batch=32),
     "iq-learn": dict(n_envs=1, learning_starts=32, buffer_size=4096, iteration_frames=32),  # an iteration: 32 steps
 }

@@ -1,4 +1,4 @@
-"""The learners: PAGAR (on GAIL, VAIL or f-IRL), GAIL, VAIL, IQ-Learn and f-IRL.
+"""The learners: PAGAR (on GAIL, VAIL, AIRL or f-IRL), GAIL, VAIL, AIRL, IQ-Learn and f-IRL.
 
 Every learner has SB3's shape: ``Algo(task, demos, seed=0, **config)``, ``.learn(frames)``,
 ``.reward`` (a :class:`pagar_bench.reward.LearnedReward`), ``.policy`` (an SB3 model),
@@ -16,8 +16,10 @@ from pagar_bench.errors import PagarBenchError
 ALGORITHMS: dict[str, str] = {
     "gail": "pagar_bench.algorithms.gail:GAIL",
     "vail": "pagar_bench.algorithms.gail:VAIL",
+    "airl": "pagar_bench.algorithms.gail:AIRL",
     "pagar-gail": "pagar_bench.algorithms.pagar:PAGARGAIL",
     "pagar-vail": "pagar_bench.algorithms.pagar:PAGARVAIL",
+    "pagar-airl": "pagar_bench.algorithms.pagar:PAGARAIRL",
     "pagar-firl": "pagar_bench.algorithms.pagar:PAGARFIRL",
     "iq-learn": "pagar_bench.algorithms.iq_learn:IQLearn",
     "f-irl": "pagar_bench.algorithms.f_irl:FIRL",

@@ -1,10 +1,12 @@
 """What the adversarial learners share: the discriminator's settings, its objective and its steps.
 
 GAIL and VAIL train a discriminator D over (s, a) and pay the policy r = log(1 - D) - log D;
-PAGAR trains the same discriminator with its regret term added. :class:`AdversarialConfig`
-holds the settings of both the policy (PPO) and the discriminator, :func:`make_irl` builds
-the GAIL or VAIL objective J_IRL, and :func:`reward_steps` takes the discriminator's gradient
-steps. The decisions behind the defaults: ``docs/algorithms/gail.md``.
+AIRL the same on D's structured logit; PAGAR trains the same discriminator with its regret
+term added. :class:`AdversarialConfig` holds the settings of both the policy (PPO) and the
+discriminator, :func:`make_irl` builds the GAIL, VAIL or AIRL objective J_IRL, and
+:func:`reward_steps` takes the discriminator's gradient steps (:func:`agent_batches`: the agent
+half they draw from, with ``disc_replay``). The decisions behind the defaults:
+``docs/algorithms/gail.md``, ``docs/algorithms/airl.md``.
 """
 
 from __future__ import annotations
@@ -14,10 +16,12 @@ from typing import Any, Callable, ClassVar
 
 import torch
 
-from pagar_bench.algorithms.irl import GAILObjective, IRLObjective, VAILObjective
+from pagar_bench.algorithms.irl import AIRLObjective, GAILObjective, IRLObjective, VAILObjective
 from pagar_bench.algorithms.learner import ExpertBuffer
+from pagar_bench.algorithms.memory import RolloutReplay
 from pagar_bench.algorithms.ppo import PPOConfig, torch_ac_init
-from pagar_bench.reward import TRANSFORMS, make_reward
+from pagar_bench.errors import PagarBenchError
+from pagar_bench.reward import MAX_ENSEMBLE_MEMBERS, TRANSFORMS, make_reward
 from pagar_bench.tasks.spec import TaskSpec
 from pagar_bench.validation import setting
 
@@ -56,11 +60,18 @@ class AdversarialConfig(PPOConfig):
     vail_reward_z: str = setting("mean", choices=("mean", "sample"))  # the code PPO's rewards read
     beta_reset: bool = False  # VAIL's beta back to 0 before every iteration's steps
     beta_update: str = setting("after_step", choices=DUAL_UPDATES)  # beta moves on a step's KL after / before it
+    # AIRL's reward (docs/algorithms/airl.md)
+    airl_shaping: bool = True  # f = g(s) + gamma (1 - d) h(s') - h(s); False: f = g(s)
+    # for a reward that trains a fresh agent (docs/algorithms/gail.md, "Remedies for transfer"); off by default
+    disc_replay: int = setting(0, low=0, high=256)  # past rollouts the agent half of D's batches also draws from
+    reward_ensemble: int = setting(1, low=1, high=MAX_ENSEMBLE_MEMBERS)  # the saved reward: mean of the last K snapshots
+    reward_ensemble_every: int = setting(1, low=1, high=1_000_000)  # a snapshot every N iterations
 
     ADDED_FIELDS: ClassVar[dict[str, Any]] = {
         **PPOConfig.ADDED_FIELDS, "reward_first": True, "reward_clamp": True, "log_pi_reward": False,
         "reward_grad_clip": "none", "expert_batch": "sampled", "disc_action_encoding": "one-hot",
-        "vail_head": "linear", "vail_reward_z": "mean", "beta_reset": False, "beta_update": "after_step"}
+        "vail_head": "linear", "vail_reward_z": "mean", "beta_reset": False, "beta_update": "after_step",
+        "airl_shaping": True, "disc_replay": 0, "reward_ensemble": 1, "reward_ensemble_every": 1}
 
     @classmethod
     def for_task(cls, task: TaskSpec, **overrides: Any) -> "AdversarialConfig":
@@ -73,9 +84,13 @@ class AdversarialConfig(PPOConfig):
         return cls(**base)
 
 
-def make_irl(name: str, reward_space: tuple, config: AdversarialConfig, algorithm: str, task_id: str) -> IRLObjective:
-    """The IRL objective ``name`` ("gail" or "vail") with a fresh discriminator reward."""
+def make_irl(name: str, reward_space: tuple, config: AdversarialConfig, algorithm: str, task_id: str,
+             policy: Any = None) -> IRLObjective:
+    """The IRL objective ``name`` ("gail", "vail" or "airl") with a fresh reward; AIRL's
+    discriminator reads ``policy``'s log pi(a|s) (the policy whose samples are its agent's)."""
     obs_space, act_space = reward_space
+    if name == "airl":
+        return _make_airl(reward_space, config, algorithm, task_id, policy)
     bottleneck = config.bottleneck if name == "vail" else None
     reward = make_reward("state-action", obs_space, act_space, transform=config.transform,
                          bottleneck=bottleneck, clip=config.reward_clip, gamma=config.gamma,
@@ -92,6 +107,46 @@ def make_irl(name: str, reward_space: tuple, config: AdversarialConfig, algorith
     raise ValueError(name)
 
 
+def _make_airl(reward_space: tuple, config: AdversarialConfig, algorithm: str, task_id: str,
+               policy: Any) -> AIRLObjective:
+    if policy is None:
+        raise ValueError("AIRL's discriminator reads the policy's log pi(a|s): pass its policy")
+    if config.grad_penalty:
+        raise PagarBenchError("grad_penalty is GAIL's (on D's input); the AIRL objective takes none: leave it at 0")
+    if config.disc_action_encoding != "one-hot":
+        raise PagarBenchError("disc_action_encoding is a discriminator's over (s, a); AIRL's g and h read no "
+                              "action (it enters D as log pi(a|s)): leave it at 'one-hot'")
+    obs_space, act_space = reward_space
+    reward = make_reward("airl", obs_space, act_space, shaping=config.airl_shaping, clip=config.reward_clip,
+                         gamma=config.gamma, algorithm=algorithm, task=task_id)
+    if config.init == "torch-ac":
+        torch_ac_init(reward)
+    reward.serve_as = "g"  # a fresh agent gets the state-only g (docs/algorithms/airl.md)
+    return AIRLObjective(reward, policy, transform=config.transform)
+
+
+def check_remedies(config: AdversarialConfig, irl: str) -> None:
+    """Refuse a remedy the IRL part ``irl`` cannot take: ``disc_replay`` is a discriminator's."""
+    if config.disc_replay and irl not in ("gail", "vail", "airl"):
+        raise PagarBenchError(f"disc_replay replays past agent samples to a discriminator (gail, vail, airl); "
+                              f"{irl!r} has none: leave it at 0")
+
+
+def agent_batches(irl: IRLObjective, replay: RolloutReplay | None, batch: dict[str, torch.Tensor],
+                  log_probs: torch.Tensor | None = None
+                  ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], int | None]:
+    """``(disc, batch, draw)`` for one reward update on a rollout's ``batch``: what the agent half
+    of J_IRL's steps draws from (``batch``, or with ``disc_replay`` its union with the past
+    rollouts kept, ``draw`` samples a step: as many as ``batch`` holds; None: no draw), and
+    ``batch`` itself; each as the objective reads it (:meth:`IRLObjective.prepare`, with
+    ``log_probs`` where the caller has the policy's as it is now)."""
+    prepared = irl.prepare(batch, log_probs)
+    if replay is None or not replay.batches:
+        return prepared, prepared, None
+    # the past samples' log pi are the policy's as it is now, like the expert's
+    return irl.prepare(replay.union(batch)), prepared, batch["obs"].shape[0]
+
+
 def reward_stepper(learner: Any) -> Callable[[torch.optim.Optimizer, torch.Tensor, str], bool]:
     """The ``step`` :func:`reward_steps` takes for ``learner``: its :meth:`Learner.clipped_step`
     with the gradient treated as ``reward_grad_clip`` says (``"none"``: :meth:`Learner.finite_step`)."""
@@ -105,11 +160,14 @@ def reward_stepper(learner: Any) -> Callable[[torch.optim.Optimizer, torch.Tenso
 def reward_steps(irl: IRLObjective, optimizer: torch.optim.Optimizer, expert: ExpertBuffer,
                  agent: dict[str, torch.Tensor], config: AdversarialConfig, generator: torch.Generator,
                  step: Callable[[torch.optim.Optimizer, torch.Tensor, str], bool], *, steps: int | None = None,
-                 extra_loss=None, extra_batches: tuple = (), clamp_rewards: bool = True) -> dict[str, float]:
+                 extra_loss=None, extra_batches: tuple = (), clamp_rewards: bool = True,
+                 draw: int | None = None) -> dict[str, float]:
     """``steps`` (default ``config.reward_steps``) gradient steps on J_IRL, plus ``extra_loss`` if given.
 
-    Each step draws as many expert samples as the agent batch (a ``reward_batch`` subsample
-    of ``agent`` when that is set), or takes every expert frame (``expert_batch="all"``).
+    Each step's agent batch is ``agent``, or ``reward_batch`` samples of it drawn with
+    replacement when that is set (else ``draw`` samples, when given: ``disc_replay``'s union
+    of rollouts); it draws as many expert samples as the agent batch, or takes every expert
+    frame (``expert_batch="all"``).
     ``extra_loss(r_agent, r_extra, stats)`` gets the rewards (with gradient) of the agent
     batch of the step and of each of ``extra_batches``, computed in the same forward pass as
     J_IRL (:meth:`IRLObjective.loss_and_rewards`; clamped unless ``clamp_rewards=False``),
@@ -118,10 +176,11 @@ def reward_steps(irl: IRLObjective, optimizer: torch.optim.Optimizer, expert: Ex
     is NaN/inf is skipped and counted, so a saturated discriminator cannot poison it).
     """
     n = agent["obs"].shape[0]
+    size = config.reward_batch or draw or n
     stats: dict[str, float] = {}
     for _ in range(config.reward_steps if steps is None else steps):
-        if config.reward_batch and config.reward_batch < n:
-            idx = torch.randint(n, (config.reward_batch,), generator=generator)
+        if size < n:
+            idx = torch.randint(n, (size,), generator=generator)
             agent_mb = {k: v[idx] for k, v in agent.items()}
         else:
             agent_mb = agent

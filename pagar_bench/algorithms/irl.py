@@ -1,10 +1,11 @@
 """The IRL part of a learner: the loss J_IRL its reward minimises.
 
-GAIL, VAIL and PAGAR share it: GAIL and VAIL minimise J_IRL alone; PAGAR minimises
-J_IRL + c * (-Regret) (``pagar.py``), so anything implementing :class:`IRLObjective` can
-be PAGAR's IRL part (``PAGAR(task, demos, irl="gail" | "vail" | "firl")``).
+GAIL, VAIL, AIRL and PAGAR share it: GAIL, VAIL and AIRL minimise J_IRL alone; PAGAR
+minimises J_IRL + c * (-Regret) (``pagar.py``), so anything implementing :class:`IRLObjective`
+can be PAGAR's IRL part (``PAGAR(task, demos, irl="gail" | "vail" | "airl" | "firl")``).
 
-Batches are dicts of tensors with keys ``obs``, ``actions``, ``next_obs``, ``terminated``.
+Batches are dicts of tensors with keys ``obs``, ``actions``, ``next_obs``, ``terminated``
+(and, for AIRL, ``log_probs``: :meth:`IRLObjective.prepare`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
+from pagar_bench.algorithms.rollout import evaluate_policy
 from pagar_bench.reward import LearnedReward, reward_from_logits
 
 
@@ -42,6 +44,14 @@ class IRLObjective:
         loss, stats = self.loss(expert, agent)
         read = self.reward if clamp else self.reward.unclamped
         return loss, stats, read(**_reward_args(agent)), [read(**_reward_args(b)) for b in others]
+
+    def prepare(self, batch: dict[str, torch.Tensor], log_probs: torch.Tensor | None = None
+                ) -> dict[str, torch.Tensor]:
+        """``batch`` with what this objective reads beyond the transitions: nothing here (the
+        same dict back); AIRL adds the policy's log pi(a|s) (``log_probs`` where the caller has
+        them for the policy as it is now, else computed). Call it once per batch per reward
+        update, not per step."""
+        return batch
 
     def after_step(self, stats: dict[str, float]) -> None:
         """Dual or schedule updates after each reward step (VAIL's beta)."""
@@ -100,13 +110,22 @@ class GAILObjective(IRLObjective):
         super().__init__(reward)
         self.grad_penalty = grad_penalty
 
+    @property
+    def transform(self) -> str:
+        """How PPO's reward is read off a logit (:func:`reward_from_logits`)."""
+        return self.reward.transform
+
+    def logits(self, batches: Sequence[dict[str, torch.Tensor]]) -> list[torch.Tensor]:
+        """The discriminator's logits (sigmoid = P(agent)) of each batch, from one forward pass."""
+        obs, actions, sizes = _joined(batches)
+        return list(self.reward.logits(obs, actions).split(sizes))
+
     def loss(self, expert, agent):
         loss, stats, _, _ = self.loss_and_rewards(expert, agent, need_rewards=False)
         return loss, stats
 
     def loss_and_rewards(self, expert, agent, others=(), need_rewards=True, clamp=True):
-        obs, actions, sizes = _joined([agent, expert, *others])
-        logits = self.reward.logits(obs, actions).split(sizes)
+        logits = self.logits([agent, expert, *others])
         agent_logits, expert_logits = logits[0], logits[1]
         loss_agent = F.binary_cross_entropy_with_logits(agent_logits, torch.ones_like(agent_logits))
         loss_expert = F.binary_cross_entropy_with_logits(expert_logits, torch.zeros_like(expert_logits))
@@ -121,8 +140,62 @@ class GAILObjective(IRLObjective):
         if not need_rewards:
             return loss, stats, None, []
         finish = self.reward.bounded if clamp else self.reward.finite
-        rewards = [finish(reward_from_logits(x, self.reward.transform)) for i, x in enumerate(logits) if i != 1]
+        rewards = [finish(reward_from_logits(x, self.transform)) for i, x in enumerate(logits) if i != 1]
         return loss, stats, rewards[0], rewards[1:]
+
+
+class AIRLObjective(GAILObjective):
+    """AIRL's discriminator (Fu, Luo & Levine, 2018): GAIL's loss on a structured logit.
+
+    AIRL writes D_AIRL(s, a, s') = exp(f) / (exp(f) + pi(a|s)) = P(expert), with
+    f = g(s) + gamma (1 - d) h(s') - h(s) (:meth:`AIRLReward.shaped`). Ours is D = P(agent)
+    = 1 - D_AIRL, so its logit is
+
+        logit = log pi(a|s) - f(s, a, s')      (AIRL's own logit, f - log pi, negated)
+
+    and J = E_agent[-log D] + E_expert[-log(1 - D)] is GAIL's BCE on it. PPO's reward off the
+    logit (``transform`` default) is -logit = f - log pi = log D_AIRL - log(1 - D_AIRL), AIRL's.
+    log pi is ``policy``'s (the current one: the agent's, PAGAR's antagonist's) for every
+    sample, expert ones too; a batch brings it as ``log_probs`` (:meth:`prepare`).
+    """
+
+    name = "airl"
+
+    def __init__(self, reward: LearnedReward, policy: Any, transform: str = "log(1-D)-log(D)"):
+        super().__init__(reward)
+        self.policy = policy
+        self._transform = transform
+
+    @property
+    def transform(self) -> str:
+        return self._transform
+
+    @torch.no_grad()
+    def log_pi(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """log pi(a|s) of the policy as it is now, without gradient."""
+        return evaluate_policy(self.policy, obs, actions)[1]
+
+    def prepare(self, batch, log_probs=None):
+        if "log_probs" in batch:
+            return batch
+        if log_probs is None:
+            log_probs = self.log_pi(batch["obs"], batch["actions"])
+        return {**batch, "log_probs": log_probs.reshape(batch["obs"].shape[0])}
+
+    def logits(self, batches):
+        batches = [self.prepare(b) for b in batches]
+        sizes = [b["obs"].shape[0] for b in batches]
+        obs = torch.cat([b["obs"] for b in batches])
+        next_obs = torch.cat([b["next_obs"] for b in batches])
+        terminated = torch.cat([b["terminated"].reshape(-1) for b in batches])
+        log_pi = torch.cat([b["log_probs"] for b in batches])
+        f = self.reward.shaped(obs, next_obs, terminated)
+        return list((log_pi.to(f.dtype) - f).split(sizes))
+
+    @torch.no_grad()
+    def policy_rewards(self, batch, clamp=True):
+        r = reward_from_logits(self.logits([batch])[0], self.transform)
+        return self.reward.bounded(r) if clamp else self.reward.finite(r)
 
 
 class VAILObjective(IRLObjective):

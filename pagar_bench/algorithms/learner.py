@@ -151,6 +151,15 @@ class Learner:
         """The networks whose weights make up this learner (saved as one safetensors file)."""
         raise NotImplementedError
 
+    def export_reward(self):
+        """The reward a run saves (``reward/``, and the learner's own): :attr:`reward`, unless
+        the method serves another one (an ensemble of its snapshots, ``reward_ensemble``)."""
+        return self.reward
+
+    def _load_reward(self, saved) -> None:
+        """Take back the reward :meth:`export_reward` saved (``saved``, loaded as trained)."""
+        self.reward.load_state_dict(saved.state_dict(), strict=True)
+
     def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
         """Every optimiser of the learner, by name (their state is saved with the weights)."""
         return {}

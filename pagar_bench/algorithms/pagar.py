@@ -9,7 +9,7 @@ relaxed with a multiplier c: the reward minimises L = J_IRL + c * (-Regret_hat),
 each reward step c <- c * exp(delta - J_IRL). One iteration: roll out pi_P and pi_A; the
 reward steps on L over B_E, B_A, B_P (first, as our GAIL does); score both rollouts; PPO on
 pi_P over B_P plus the clipped off-policy term on B_A (ratio pi_P / pi_A); PPO on pi_A over
-B_A. The IRL part is any :class:`IRLObjective` (GAIL's, VAIL's or f-IRL's loss).
+B_A. The IRL part is any :class:`IRLObjective` (GAIL's, VAIL's, AIRL's or f-IRL's loss).
 Every setting, each decision and its evidence: ``docs/algorithms/pagar.md``.
 """
 
@@ -22,10 +22,12 @@ from typing import Any, ClassVar
 import torch
 from gymnasium import spaces
 
-from pagar_bench.algorithms.adversarial import DUAL_UPDATES, AdversarialConfig, make_irl, reward_stepper, reward_steps
+from pagar_bench.algorithms.adversarial import (DUAL_UPDATES, AdversarialConfig, agent_batches, check_remedies,
+                                                make_irl, reward_stepper, reward_steps)
 from pagar_bench.algorithms.agent import PPOAgent
 from pagar_bench.algorithms.f_irl import make_firl_objective
 from pagar_bench.algorithms.learner import Learner, adam
+from pagar_bench.algorithms.memory import AdversarialMemory
 from pagar_bench.algorithms.rollout import Rollout, evaluate_policy
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.reward import LearnedReward
@@ -34,7 +36,7 @@ from pagar_bench.tasks.spec import TaskSpec
 from pagar_bench.validation import setting
 
 POLICY_REWARDS = ("discriminator", "corrected", "log-pi-A")
-IRL_OBJECTIVES = ("gail", "vail", "firl")
+IRL_OBJECTIVES = ("gail", "vail", "airl", "firl")
 #: the reward's regret loss: R_P and R_A (terms 1 and 2), or with the authors' windowed terms 3 and 4
 PAIR_TERMS = ("1+2", "1+2+3+4")
 #: how the regret pairs rewards with importance weights: sample by sample, or each reward with
@@ -173,7 +175,7 @@ def window_terms(r_p: torch.Tensor, r_a: torch.Tensor, own_logp_p: torch.Tensor,
 class PAGAR(Learner):
     """PAGAR with a PPO protagonist and antagonist over an IRL objective (``irl``).
 
-    ``PAGAR(task, demos, irl="gail" | "vail" | "firl", seed=0, **config)``; see
+    ``PAGAR(task, demos, irl="gail" | "vail" | "airl" | "firl", seed=0, **config)``; see
     :class:`PAGARConfig`. ``.policy`` is the protagonist's SB3 PPO model; ``.protagonist`` and
     ``.antagonist`` are the two :class:`PPOAgent` s.
     """
@@ -202,6 +204,7 @@ class PAGAR(Learner):
         c = self.config
         if c.log_pi_reward:
             raise PagarBenchError("log_pi_reward is GAIL's and VAIL's; PAGAR's policies' rewards are policy_reward's")
+        check_remedies(c, c.irl)
         self.algo = f"pagar-{c.irl}"  # type: ignore[misc]
         self.protagonist = PPOAgent(self.task, c, self.seed, stream=0, warn=self.warn)
         # antagonist_stream="same": its envs replay the protagonist's episode seeds (the authors')
@@ -211,8 +214,10 @@ class PAGAR(Learner):
         if c.irl == "firl":
             self.irl = make_firl_objective(spaces_, c, self.algo, self.task.id)
         else:
-            self.irl = make_irl(c.irl, spaces_, c, self.algo, self.task.id)
+            # AIRL's D reads the log pi of the policy whose samples are its agent's: the antagonist's
+            self.irl = make_irl(c.irl, spaces_, c, self.algo, self.task.id, policy=self.antagonist.policy)
         self.reward_optimizer = adam(self.irl.reward.parameters(), lr=c.reward_lr)
+        self.memory = AdversarialMemory(c, self.irl.reward)  # disc_replay, reward_ensemble
         self.log_c = math.log(c.multiplier) if not (c.adaptive and c.multiplier_bounds) else \
             min(math.log(c.c_max), max(math.log(c.c_min), math.log(c.multiplier)))
 
@@ -230,8 +235,10 @@ class PAGAR(Learner):
             stats = self._reward_update(roll_p, roll_a)
         elif c.regret_policies == "collection":  # the reward steps last, on the policies as they collected
             regret_inputs = self._regret_inputs(roll_p, roll_a)
-        rewards_p = raw_p = self.irl.policy_rewards(roll_p.transitions(), clamp=c.reward_clamp)
-        rewards_a = self.irl.policy_rewards(roll_a.transitions(), clamp=c.reward_clamp)
+        # pi_A has not moved since it collected: B_A's log-probs are its own (AIRL's D reads pi_A's)
+        rewards_p = raw_p = self.irl.policy_rewards(self.irl.prepare(roll_p.transitions()), clamp=c.reward_clamp)
+        rewards_a = self.irl.policy_rewards(self.irl.prepare(roll_a.transitions(), roll_a.flat("log_probs")),
+                                            clamp=c.reward_clamp)
         if c.policy_reward != "discriminator":
             # D = rho_A / (rho_A + rho_E), so log((1 - D)/D) + log pi_A estimates log pi_E(a|s); the
             # log-probs are the policies' as they collected (pi_A on B_P: before its update)
@@ -257,6 +264,7 @@ class PAGAR(Learner):
         # 4. reward: J_IRL + c * (-Regret_hat) over B_E, B_A, B_P; then the multiplier
         if not c.reward_first:
             stats = self._reward_update(roll_p, roll_a, regret_inputs)
+        self.memory.after_iteration(self.iterations + 1)
         metrics = {f"reward/{k}": v for k, v in stats.items()}
         metrics.update({f"protagonist/{k}": v for k, v in ppo_p.items()})
         metrics.update({f"antagonist/{k}": v for k, v in ppo_a.items()})
@@ -295,8 +303,12 @@ class PAGAR(Learner):
     def _reward_update(self, roll_p: Rollout, roll_a: Rollout,
                        regret_inputs: tuple[torch.Tensor, ...] | None = None) -> dict[str, float]:
         c = self.config
-        batch_p, batch_a = roll_p.transitions(), roll_a.transitions()
         logp_p, logp_a, dist_p, dist_a = regret_inputs or self._regret_inputs(roll_p, roll_a)
+        # J_IRL's agent half: B_A (with disc_replay, drawn from B_A and the antagonist's past rollouts);
+        # its log-probs are pi_A's as it is now unless its PPO update came first
+        disc_a, batch_a, draw = agent_batches(self.irl, self.memory.replay, roll_a.transitions(),
+                                              roll_a.flat("log_probs") if c.reward_first else None)
+        batch_p = self.irl.prepare(roll_p.transitions())
         n_p = batch_p["obs"].shape[0]
         discrete = isinstance(self.protagonist.policy.action_space, spaces.Discrete)
         with torch.no_grad():
@@ -309,8 +321,9 @@ class PAGAR(Learner):
                 alpha_a = policy_distance(dist_p[n_p:], dist_a[n_p:], discrete)
             else:
                 alpha, alpha_a = policy_distance(dist_p, dist_a, discrete), None
-        # the reward of B_A is read off the J_IRL pass unless J_IRL sees a subsample of it
-        subsampled = bool(c.reward_batch) and c.reward_batch < batch_a["obs"].shape[0]
+        # the reward of B_A is read off the J_IRL pass unless J_IRL sees a subsample of it (or a draw
+        # from the replay)
+        subsampled = (bool(c.reward_batch) and c.reward_batch < batch_a["obs"].shape[0]) or disc_a is not batch_a
         extra_batches = (batch_p, batch_a) if subsampled else (batch_p,)
         outer = c.pair_broadcast == "outer"
 
@@ -353,11 +366,13 @@ class PAGAR(Learner):
         step = reward_stepper(self)
         for _ in range(c.reward_steps):
             # one step at a time so that c moves after each reward step, as the dual ascent says
-            stats = reward_steps(self.irl, self.reward_optimizer, self.expert, batch_a, c, self.generator,
+            stats = reward_steps(self.irl, self.reward_optimizer, self.expert, disc_a, c, self.generator,
                                  step, steps=1, extra_loss=neg_regret, extra_batches=extra_batches,
-                                 clamp_rewards=c.regret_clamp)
+                                 clamp_rewards=c.regret_clamp, draw=draw)
             if c.multiplier_update == "after_step":
                 self._move_multiplier(stats["irl_loss"])
+        if self.memory.replay is not None:
+            self.memory.replay.push(roll_a.transitions())
         stats["multiplier"] = self.multiplier
         return stats
 
@@ -374,7 +389,14 @@ class PAGAR(Learner):
         return (self.protagonist, self.antagonist)
 
     def _modules(self):
-        return {"protagonist": self.protagonist.policy, "antagonist": self.antagonist.policy}
+        return {"protagonist": self.protagonist.policy, "antagonist": self.antagonist.policy,
+                **self.memory.modules()}
+
+    def export_reward(self):
+        return self.memory.export()
+
+    def _load_reward(self, saved) -> None:
+        self.memory.load_reward(saved)
 
     def _optimizers(self):
         opts = {"protagonist": self.protagonist.policy.optimizer, "antagonist": self.antagonist.policy.optimizer,
@@ -385,7 +407,8 @@ class PAGAR(Learner):
 
     def _extra_state(self):
         return {"log_c": self.log_c, "irl": self.irl.state(),
-                "return_scalers": [self.protagonist.scaler.state(), self.antagonist.scaler.state()]}
+                "return_scalers": [self.protagonist.scaler.state(), self.antagonist.scaler.state()],
+                **self.memory.state()}
 
     def _load_extra_state(self, state):
         self.log_c = float(state.get("log_c", self.log_c))
@@ -393,6 +416,13 @@ class PAGAR(Learner):
         if "return_scalers" in state:
             self.protagonist.scaler.load_state(state["return_scalers"][0])
             self.antagonist.scaler.load_state(state["return_scalers"][1])
+        self.memory.load_state(state)
+
+    def _extra_tensors(self):
+        return self.memory.tensors()
+
+    def _load_extra_tensors(self, tensors):
+        self.memory.load_tensors(tensors)
 
 
 class PAGARGAIL(PAGAR):
@@ -405,6 +435,12 @@ class PAGARVAIL(PAGAR):
     """PAGAR on VAIL's bottlenecked discriminator loss (the paper's PAGAR-VAIL)."""
 
     default_irl: ClassVar[str] = "vail"
+
+
+class PAGARAIRL(PAGAR):
+    """PAGAR on AIRL's discriminator loss (D's logit log pi_A(a|s) - f(s, a, s'); the reward served: g(s))."""
+
+    default_irl: ClassVar[str] = "airl"
 
 
 class PAGARFIRL(PAGAR):

@@ -214,7 +214,7 @@ def save_learner(learner: Any, directory: str | os.PathLike, *, training_state: 
     target = Path(directory)
     obs_space, act_space = learner.task_spaces()
     with atomic_dir(target) as tmp:
-        learner.reward.save(tmp / "reward")
+        learner.export_reward().save(tmp / "reward")
         # clone: SB3 shares the features extractor between actor and critic, safetensors
         # refuses aliased tensors
         tensors = {f"{name}.{k}": v.detach().cpu().clone().contiguous()
@@ -294,9 +294,9 @@ def load_learner(directory: str | os.PathLike, demos: Demonstrations | int | Non
     if "optimizers" in meta:
         opt_tensors = {k[len("optimizer:"):]: v for k, v in tensors.items() if k.startswith("optimizer:")}
         load_optimizer_state(learner._optimizers(), opt_tensors, meta["optimizers"], str(weights))
-    saved_reward = LearnedReward.load(d / "reward")
+    saved_reward = LearnedReward.load(d / "reward", as_trained=True)
     try:
-        learner.reward.load_state_dict(saved_reward.state_dict(), strict=True)
+        learner._load_reward(saved_reward)
     except RuntimeError as e:
         raise CorruptFileError(f"{d / 'reward'} does not fit the learner's reward ({str(e)[:200]})") from None
     try:

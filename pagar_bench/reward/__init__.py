@@ -15,11 +15,11 @@ and served: ``docs/learners.md``.
 
 from pagar_bench.reward.base import (ACTIVATIONS, PICKLE_SUFFIXES, REWARD_KINDS, TRANSFORMS, LearnedReward,
                                      make_reward, register_kind, reward_from_logits)
-from pagar_bench.reward.card import CONFIG_FILE, FORMAT, FORMAT_VERSION, WEIGHTS_FILE
-from pagar_bench.reward.kinds import (LOG_STD_BOUNDS, ContinuousSoftQReward, SoftQReward, SquashedGaussianActor,
-                                      StateActionReward, StateReward)
+from pagar_bench.reward.card import CONFIG_FILE, FORMAT, FORMAT_VERSION, MAX_ENSEMBLE_MEMBERS, WEIGHTS_FILE
+from pagar_bench.reward.kinds import (LOG_STD_BOUNDS, AIRLReward, ContinuousSoftQReward, EnsembleReward, SoftQReward,
+                                      SquashedGaussianActor, StateActionReward, StateReward)
 
-__all__ = ["ACTIVATIONS", "CONFIG_FILE", "FORMAT", "FORMAT_VERSION", "LOG_STD_BOUNDS", "PICKLE_SUFFIXES",
-           "REWARD_KINDS", "TRANSFORMS", "WEIGHTS_FILE", "ContinuousSoftQReward", "LearnedReward", "SoftQReward",
-           "SquashedGaussianActor", "StateActionReward", "StateReward", "make_reward", "register_kind",
-           "reward_from_logits"]
+__all__ = ["ACTIVATIONS", "CONFIG_FILE", "FORMAT", "FORMAT_VERSION", "LOG_STD_BOUNDS", "MAX_ENSEMBLE_MEMBERS",
+           "PICKLE_SUFFIXES", "REWARD_KINDS", "TRANSFORMS", "WEIGHTS_FILE", "AIRLReward", "ContinuousSoftQReward",
+           "EnsembleReward", "LearnedReward", "SoftQReward", "SquashedGaussianActor", "StateActionReward",
+           "StateReward", "make_reward", "register_kind", "reward_from_logits"]

@@ -463,7 +463,7 @@ class LearnedReward(nn.Module):
 
 def make_reward(kind: str, observation_space: spaces.Space, action_space: spaces.Space, **kwargs: Any) -> LearnedReward:
     """Build a fresh reward of a registered ``kind`` (``"state-action"``, ``"state"``, ``"soft-q"``,
-    ``"soft-q-continuous"``)."""
+    ``"soft-q-continuous"``, ``"airl"``, ``"ensemble"``)."""
     if kind not in REWARD_KINDS:
         raise PagarBenchError(f"unknown reward kind {kind!r}; known kinds: {', '.join(sorted(REWARD_KINDS))}")
     return REWARD_KINDS[kind](observation_space, action_space, **kwargs)

@@ -27,6 +27,9 @@ WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
 #: the card's settings every kind takes (the rest of a kind's arguments are its ``architecture``)
 COMMON_KEYS = {"normalize_obs", "clip", "gamma", "algorithm", "task", "serve_as"}
+#: the kind whose card holds another kind's architecture (the mean of snapshots of that kind)
+ENSEMBLE_KIND = "ensemble"
+MAX_ENSEMBLE_MEMBERS = 32
 _MAX_CONFIG_BYTES = 1 << 20
 _MAX_CONFIG_DEPTH = 16
 # sizes a loaded config may ask for: far above any task's, low enough that a hostile
@@ -119,24 +122,31 @@ def read_config(path: Path, kinds: dict[str, type]) -> dict[str, Any]:
     kind = config["kind"]
     if kind not in kinds:
         raise CorruptFileError(f"{path}: unknown reward kind {kind!r}; known kinds: {', '.join(sorted(kinds))}")
-    readings = getattr(kinds[kind], "READINGS", ())
+    if kind.startswith("soft-q") and "absorbing_value" in config["architecture"] and \
+            config["architecture"].get("absorbing_value") == 0:
+        # soft-q rewards saved between commits 8161196 and 9994696 carried absorbing_value; at 0
+        # (every discrete IQ-Learn run) they are the reward this version computes
+        config["architecture"] = {k: v for k, v in config["architecture"].items() if k != "absorbing_value"}
+    _check_architecture(path, kind, config["architecture"], kinds)
+    # an ensemble reads as its base kind does
+    readings_of = config["architecture"]["base_kind"] if kind == ENSEMBLE_KIND else kind
+    readings = getattr(kinds[readings_of], "READINGS", ())
     if config.get("serve_as") is not None and config["serve_as"] not in readings:
         known = f"one of {', '.join(readings)}" if readings else "absent: the kind has one reading"
         raise CorruptFileError(f"{path}: serve_as {str(config['serve_as'])[:80]!r} is not a reading of kind "
                                f"{kind!r} ({known})")
+    return config
+
+
+def _check_architecture(path: Path, kind: str, arch: dict[str, Any], kinds: dict[str, type]) -> None:
+    """The keys and sizes of kind ``kind``'s ``arch``; an ensemble's base architecture too."""
     allowed = _architecture_keys(kinds[kind])
-    legacy = config["architecture"].get("absorbing_value") if isinstance(config["architecture"], dict) else None
-    if kind.startswith("soft-q") and "absorbing_value" in config["architecture"] and legacy == 0:
-        # soft-q rewards saved between commits 8161196 and 9994696 carried absorbing_value; at 0
-        # (every discrete IQ-Learn run) they are the reward this version computes
-        config["architecture"] = {k: v for k, v in config["architecture"].items() if k != "absorbing_value"}
-    extra = sorted(set(config["architecture"]) - allowed)
+    extra = sorted(set(arch) - allowed)
     if extra:
         raise CorruptFileError(
             f"{path}: unknown architecture key(s) {', '.join(map(repr, extra))[:200]} for kind {kind!r}; "
             f"known: {', '.join(sorted(allowed))}"
         )
-    arch = config["architecture"]
     hidden = arch.get("hidden")
     if isinstance(hidden, list) and (len(hidden) > _MAX_LAYERS or any(_is_positive_int(h) and h > _MAX_WIDTH
                                                                      for h in hidden)):
@@ -145,7 +155,21 @@ def read_config(path: Path, kinds: dict[str, type]) -> dict[str, Any]:
     for key, cap in (("bottleneck", _MAX_WIDTH), ("value_samples", 1024)):
         if _is_positive_int(arch.get(key)) and arch[key] > cap:
             raise CorruptFileError(f"{path}: {key} {arch[key]} is above {cap}; not a reward pagar-bench saves")
-    return config
+    if kind != ENSEMBLE_KIND:
+        return
+    missing = sorted({"base_kind", "base_architecture", "members"} - set(arch))
+    if missing:
+        raise CorruptFileError(f"{path}: an ensemble's architecture lacks {', '.join(map(repr, missing))}")
+    base, members = arch["base_kind"], arch["members"]
+    if not isinstance(base, str) or base not in kinds or base == ENSEMBLE_KIND:
+        known = ", ".join(sorted(k for k in kinds if k != ENSEMBLE_KIND))
+        raise CorruptFileError(f"{path}: an ensemble's base_kind {str(base)[:80]!r} is none of {known}")
+    if not _is_positive_int(members) or members > MAX_ENSEMBLE_MEMBERS:
+        raise CorruptFileError(f"{path}: an ensemble has 1 to {MAX_ENSEMBLE_MEMBERS} members, not "
+                               f"{str(members)[:80]}")
+    if not isinstance(arch["base_architecture"], dict):
+        raise CorruptFileError(f"{path}: an ensemble's base_architecture must be a JSON object")
+    _check_architecture(path, base, arch["base_architecture"], kinds)
 
 
 def _architecture_keys(reward_cls: type) -> set[str]:

@@ -6,7 +6,10 @@
 - ``"soft-q"`` (:class:`SoftQReward`): IQ-Learn's implicit reward
   r(s, a, s') = Q(s, a) - gamma (1 - terminated) V(s'), discrete actions;
 - ``"soft-q-continuous"`` (:class:`ContinuousSoftQReward`): the same for Box actions, with
-  V(s') from IQ-Learn's SAC actor.
+  V(s') from IQ-Learn's SAC actor;
+- ``"airl"`` (:class:`AIRLReward`): AIRL's state-only g(s) and shaping h(s), read as g or as
+  the shaped f(s, a, s') = g(s) + gamma (1 - terminated) h(s') - h(s);
+- ``"ensemble"`` (:class:`EnsembleReward`): the mean of snapshots of one base kind.
 """
 
 from __future__ import annotations
@@ -21,8 +24,9 @@ from torch import nn
 
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.networks import MLP
-from pagar_bench.reward.base import ACTIVATIONS, TRANSFORMS, LearnedReward, register_kind, reward_from_logits
-from pagar_bench.reward.card import check_alpha, check_choice
+from pagar_bench.reward.base import (ACTIVATIONS, REWARD_KINDS, TRANSFORMS, LearnedReward, register_kind,
+                                     reward_from_logits)
+from pagar_bench.reward.card import ENSEMBLE_KIND, MAX_ENSEMBLE_MEMBERS, check_alpha, check_choice
 from pagar_bench.validation import is_int
 
 
@@ -411,3 +415,170 @@ class ContinuousSoftQReward(LearnedReward):
         return inverse_soft_bellman(q, self.value(next_obs), terminated, self.gamma)
 
 
+
+
+@register_kind
+class AIRLReward(LearnedReward):
+    """AIRL's reward (Fu, Luo & Levine, 2018): a state-only g(s) and a shaping term h(s).
+
+    Its discriminator (:class:`pagar_bench.algorithms.irl.AIRLObjective`) reads the shaped
+
+        f(s, a, s') = g(s) + gamma (1 - terminated) h(s') - h(s)
+
+    (:meth:`shaped`); ``terminated`` is true termination only, so a terminal transition drops
+    h(s'). The reward has two readings (``READINGS``): ``"f"``, the shaped f, as it was trained
+    (a fresh reward reads so), and ``"g"``, g(s) alone, which depends on neither the action nor
+    the next state (the disentangled reward AIRL exports; the learners recommend it, ``serve_as``).
+    g and h are two MLP heads on one encoder of the state.
+
+    Args:
+        hidden: hidden sizes of each head (default: 64 for MiniGrid views, 100, 100 for flat Boxes).
+        activation: ``"tanh"`` (the paper's), ``"relu"`` or ``"elu"``.
+        shaping: with h (default); False: no h, f = g(s).
+        **common: see :class:`LearnedReward`; ``gamma`` is f's discount.
+    """
+
+    kind = "airl"
+    READINGS = ("g", "f")
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        *,
+        hidden: Sequence[int] | None = None,
+        activation: str = "tanh",
+        shaping: bool = True,
+        **common: Any,
+    ):
+        super().__init__(observation_space, action_space, **common)
+        self._set_network_options(hidden, activation)
+        if not isinstance(shaping, bool):
+            raise PagarBenchError(f"shaping must be true or false, got {shaping!r}")
+        self.shaping = shaping
+        self.g_net = MLP(self.feature_dim, self.hidden, 1, ACTIVATIONS[activation])
+        self.h_net = MLP(self.feature_dim, self.hidden, 1, ACTIVATIONS[activation]) if shaping else None
+        self._reading = "f"
+
+    def architecture(self) -> dict[str, Any]:
+        return {"hidden": list(self.hidden), "activation": self.activation, "shaping": self.shaping}
+
+    @property
+    def reading(self) -> str:
+        return self._reading
+
+    def read_as(self, reading: str) -> None:
+        self._reading = check_choice("reading", reading, self.READINGS)
+
+    def g(self, obs: torch.Tensor) -> torch.Tensor:
+        """g(s) of a batch of states, unclamped, ``(batch,)``."""
+        return self.g_net(self.features(obs)).squeeze(-1)
+
+    def h(self, obs: torch.Tensor) -> torch.Tensor:
+        """The shaping term h(s), ``(batch,)`` (0 without ``shaping``)."""
+        if self.h_net is None:
+            return torch.zeros(obs.shape[0], device=obs.device)
+        return self.h_net(self.features(obs)).squeeze(-1)
+
+    def shaped(self, obs: torch.Tensor, next_obs: torch.Tensor | None, terminated: torch.Tensor | None
+               ) -> torch.Tensor:
+        """f(s, a, s') = g(s) + gamma (1 - terminated) h(s') - h(s), unclamped, ``(batch,)``: one
+        pass of the encoder over s and s'."""
+        if self.h_net is None:
+            return self.g(obs)
+        if next_obs is None:
+            raise PagarBenchError("the shaped AIRL reward f = g(s) + gamma (1 - d) h(s') - h(s) needs next_obs")
+        n = obs.shape[0]
+        features = self.features(torch.cat([obs, next_obs.to(obs.dtype)]))
+        g = self.g_net(features[:n]).squeeze(-1)
+        h = self.h_net(features).squeeze(-1)
+        done = torch.zeros_like(g) if terminated is None else terminated.to(g.dtype).reshape(n)
+        return g + self.gamma * (1.0 - done) * h[n:] - h[:n]
+
+    def raw_reward(self, obs, actions, next_obs, terminated):
+        if self._reading == "g":
+            return self.g(obs)
+        return self.shaped(obs, next_obs, terminated)
+
+
+@register_kind
+class EnsembleReward(LearnedReward):
+    """The mean of ``members`` rewards of one kind (``base_kind``, built from ``base_architecture``):
+    snapshots of a reward taken as it trained (a learner's ``reward_ensemble``).
+
+    Each member reads its own observations (its encoder and normalisation are its own); the
+    reward of a transition is the mean of the members' rewards, each finite and clamped as a
+    member alone would serve it. The readings are the base kind's (``READINGS``, ``read_as``
+    reads every member so). :meth:`of_states` builds one from a reward and state dicts.
+
+    Args:
+        base_kind: a registered kind other than ``"ensemble"``.
+        base_architecture: that kind's architecture (its ``architecture()``).
+        members: how many, 1 to ``MAX_ENSEMBLE_MEMBERS``.
+        **common: see :class:`LearnedReward`; every member gets them (``serve_as`` aside).
+    """
+
+    kind = ENSEMBLE_KIND
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        *,
+        base_kind: str,
+        base_architecture: dict[str, Any],
+        members: int,
+        **common: Any,
+    ):
+        if not isinstance(base_kind, str) or base_kind not in REWARD_KINDS or base_kind == ENSEMBLE_KIND:
+            known = ", ".join(sorted(k for k in REWARD_KINDS if k != ENSEMBLE_KIND))
+            raise PagarBenchError(f"an ensemble's base_kind must be one of {known}; got {base_kind!r}")
+        if not (is_int(members) and 1 <= members <= MAX_ENSEMBLE_MEMBERS):
+            raise PagarBenchError(f"an ensemble has 1 to {MAX_ENSEMBLE_MEMBERS} members, got {members!r}")
+        if not isinstance(base_architecture, dict):
+            raise PagarBenchError(f"base_architecture must be a dict, got {type(base_architecture).__name__}")
+        serve_as = common.pop("serve_as", None)
+        normalize_obs = common.pop("normalize_obs", False)
+        base = REWARD_KINDS[base_kind]
+        # the members hold the networks and statistics; the ensemble itself has neither
+        super().__init__(observation_space, action_space, **common)
+        del self.encoder
+        self.normalize_obs = normalize_obs
+        self.members = nn.ModuleList(base(observation_space, action_space, **base_architecture,
+                                          normalize_obs=normalize_obs, **common) for _ in range(members))
+        self.base_kind = base_kind
+        self.READINGS = base.READINGS  # type: ignore[misc]  # the base kind's, for this instance
+        self.serve_as = serve_as
+
+    @classmethod
+    def of_states(cls, reward: LearnedReward, states: Sequence[dict[str, torch.Tensor]]) -> "EnsembleReward":
+        """An ensemble of ``reward``'s kind, architecture and settings (``serve_as`` included)
+        whose members hold ``states`` (state dicts of ``reward``)."""
+        common = {"normalize_obs": reward.normalize_obs, "clip": reward.clip, "gamma": reward.gamma,
+                  "algorithm": reward.algorithm, "task": reward.task, "serve_as": reward.serve_as}
+        ensemble = cls(reward.observation_space, reward.action_space, base_kind=reward.kind,
+                       base_architecture=reward.architecture(), members=len(states), **common)
+        for member, state in zip(ensemble.members, states):
+            member.load_state_dict(state, strict=True)
+        return ensemble.to(reward._device())
+
+    def architecture(self) -> dict[str, Any]:
+        return {"base_kind": self.base_kind, "base_architecture": self.members[0].architecture(),
+                "members": len(self.members)}
+
+    @property
+    def reading(self) -> str:
+        return self.members[0].reading
+
+    def read_as(self, reading: str) -> None:
+        for member in self.members:
+            member.read_as(reading)
+
+    def _device(self) -> torch.device:
+        return next(self.members.parameters()).device
+
+    def update_obs_stats(self, obs) -> None:
+        raise PagarBenchError("an ensemble's members keep their own observation statistics; update a member's")
+
+    def raw_reward(self, obs, actions, next_obs, terminated):
+        return torch.stack([member(obs, actions, next_obs, terminated) for member in self.members]).mean(0)
