@@ -167,10 +167,13 @@ def read_safetensors_bytes(path: str | os.PathLike, max_bytes: int = MAX_SAFETEN
     reader should do instead, ending every message.
     """
     data = read_limited(path, max_bytes, kind="a safetensors file", fix=fix)
-    if data[:1] == b"\x80" or data[:2] == b"PK":
+    # safetensors' framing first: its 8-byte header length may itself begin with the byte 0x80
+    # (or the bytes "PK"); only what is not so framed is judged by the pickle and zip magic
+    framed = len(data) >= 9 and data[8:9] == b"{" and int.from_bytes(data[:8], "little") <= len(data) - 8
+    if not framed and (data[:1] == b"\x80" or data[:2] == b"PK"):
         raise UntrustedFileError(f"{path}: this is a pickle or zip file (torch.save, SB3 .zip), not safetensors; "
                                  f"pagar-bench never unpickles: {fix}")
-    if len(data) < 9 or data[8:9] != b"{":
+    if not framed:
         raise CorruptFileError(f"{path}: not a safetensors file (no JSON header after the 8-byte length); {fix}")
     return data
 

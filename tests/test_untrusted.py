@@ -521,3 +521,25 @@ def test_the_valid_files_themselves_load(valid, originals, monkeypatch, tmp_path
     assert Learner.load(valid / "learner").frames == 64
     assert records.load_run(valid / "run" / "run.json")["frames"] == 128
     assert training.read_checkpoint(valid / "killed" / "checkpoint")["frames"] == 128
+
+
+def test_a_safetensors_file_whose_header_length_begins_with_a_pickle_or_zip_byte_is_read(tmp_path):
+    """The 8-byte header length of a safetensors file is little-endian: one of every 256 files
+    begins with 0x80, the pickle magic (a learner's weights did). Its framing is checked first."""
+    from safetensors.torch import save_file
+
+    from pagar_bench.files import read_safetensors
+
+    tensors = {"w": torch.arange(4, dtype=torch.float32)}
+    # the header's length: 0x..80 within a few hundred bytes of padding; "PK" is 0x4B50 = 19280 bytes
+    for target, pads in ((b"\x80", range(400)), (b"PK", range(19000, 19400))):
+        for pad in pads:
+            path = tmp_path / "w.safetensors"
+            save_file(tensors, str(path), metadata={"pad": "x" * pad})
+            head = path.read_bytes()[:len(target)]
+            if head == target:
+                break
+        else:
+            pytest.skip(f"no padding gave a header length beginning with {target!r}")
+        back = read_safetensors(path, fix="save it again")
+        assert torch.equal(back["w"], tensors["w"])
