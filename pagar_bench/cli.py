@@ -370,10 +370,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=100, help="held-out episodes (default 100)")
     p.add_argument("--out", help="write retrain.json here")
     reading = p.add_mutually_exclusive_group()
-    reading.add_argument("--transform", choices=["log(1-D)", "-log(D)", "log(1-D)-log(D)"],
+    reading.add_argument("--transform", choices=["log(1-D)", "-log(D)", "log(1-D)-log(D)", "g", "f"],
                          help="read a discriminator reward this way (default: the reading its card recommends, "
                               "serve_as, else as trained); log(1-D) is a cost (pays only for ending episodes well), "
-                              "-log(D) a bonus")
+                              "-log(D) a bonus; an AIRL reward reads as g (state-only) or f (shaped)")
     reading.add_argument("--as-trained", action="store_true",
                          help="read the reward as it was trained, whatever reading its card recommends")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -56,8 +56,9 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
     """Train ``algo`` from scratch on the reward saved in ``reward_dir``, on ``task``.
 
     The reward is read as its card's ``serve_as`` recommends (as trained where it names
-    none), or as trained with ``as_trained``. ``transform`` reads a discriminator reward (GAIL, VAIL, PAGAR-GAIL/VAIL) another way
-    than it was trained with: ``"log(1-D)"`` (a cost, <= 0), ``"-log(D)"`` (a bonus, >= 0)
+    none), or as trained with ``as_trained``. ``transform`` reads a reward in another of its
+    kind's ``READINGS``: an AIRL reward as ``"g"`` or ``"f"``; a discriminator reward (GAIL,
+    VAIL, PAGAR-GAIL/VAIL) another way than it was trained with: ``"log(1-D)"`` (a cost, <= 0), ``"-log(D)"`` (a bonus, >= 0)
     or ``"log(1-D)-log(D)"`` (the logit). The reading matters for a fresh agent: the
     logit pays it for (s, a) the discriminator last saw rarely, so wandering can pay
     better than finishing; a cost only pays for ending the episode well. Whether a reading
@@ -78,10 +79,11 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
     reward = LearnedReward.load(reward_dir, env=venv, as_trained=as_trained)  # refuses a reward of other spaces
     if transform is not None:
         if transform not in reward.READINGS:
-            raise PagarBenchError(f"transform applies to discriminator rewards (kind state-action); "
-                                  f"{reward_dir} holds a {reward.kind!r} reward"
+            raise PagarBenchError(f"transform applies to rewards with several readings (discriminators: "
+                                  f"{', '.join(TRANSFORMS)}; AIRL's: g, f); {reward_dir} holds a {reward.kind!r} reward"
                                   if not reward.READINGS else
-                                  f"unknown transform {transform!r}; choose one of {', '.join(TRANSFORMS)}")
+                                  f"unknown transform {transform!r} for a {reward.kind!r} reward; choose one of "
+                                  f"{', '.join(reward.READINGS)}")
         reward.read_as(transform)
     venv.seed(train_seed(seed, 500))
     wrapped = VecLearnedReward(venv, reward)

@@ -70,12 +70,14 @@ def on_board(record: dict[str, Any]) -> dict[str, Any] | None:
 
 
 def measure(record: dict[str, Any], reward_dir: str | Path, task: str | None = None, *, frames: int | None = None,
-            episodes: int = TRANSFER_EPISODES, progress: bool = False) -> dict[str, Any]:
+            episodes: int = TRANSFER_EPISODES, progress: bool = False, reading: str | None = None) -> dict[str, Any]:
     """Train a fresh agent on the reward in ``reward_dir`` (``record``'s: checked with
     :func:`pagar_bench.store.check_reward`) alone, on ``task`` (default: the run's own),
     for ``frames`` env frames (default: the run's protagonist frames) with the run's seed,
     and judge it on ``episodes`` held-out episodes by the task's own predicate (Box actions:
-    the mean action, as runs are evaluated). Returns the ``transfer`` entry to add to the record."""
+    the mean action, as runs are evaluated). The reward is read as its card recommends, or
+    as ``reading`` (one of its kind's ``READINGS``; the entry says which). Returns the
+    ``transfer`` entry to add to the record."""
     from pagar_bench.retrain import retrain  # torch and SB3: only here
 
     target = spec(task or record["task"]).id
@@ -88,7 +90,7 @@ def measure(record: dict[str, Any], reward_dir: str | Path, task: str | None = N
     deterministic = algo == "sac"
     start = time.time()
     result = retrain(reward_dir, target, algo=algo, frames=budget, seed=record["seed"], eval_episodes=episodes,
-                     deterministic=deterministic, progress=progress)
+                     deterministic=deterministic, progress=progress, transform=reading)
     result.pop("_model", None)
     final = result["final"]
     return {"protocol": TRANSFER_PROTOCOL, "task": target, "algo": algo, "frames": result["frames"], "budget": budget,

@@ -64,6 +64,12 @@ def check_alpha(alpha: Any) -> None:
         raise PagarBenchError(f"alpha must be a positive finite number, got {alpha!r}")
 
 
+def check_bool(name: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise PagarBenchError(f"{name} must be true or false, got {value!r}")
+    return value
+
+
 def check_choice(name: str, value: Any, choices: Any) -> Any:
     if not isinstance(value, str) or value not in choices:
         raise PagarBenchError(f"unknown {name} {value!r}; choose one of {', '.join(choices)}")

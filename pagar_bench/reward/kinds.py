@@ -26,7 +26,7 @@ from pagar_bench.errors import PagarBenchError
 from pagar_bench.networks import MLP
 from pagar_bench.reward.base import (ACTIVATIONS, REWARD_KINDS, TRANSFORMS, LearnedReward, register_kind,
                                      reward_from_logits)
-from pagar_bench.reward.card import ENSEMBLE_KIND, MAX_ENSEMBLE_MEMBERS, check_alpha, check_choice
+from pagar_bench.reward.card import ENSEMBLE_KIND, MAX_ENSEMBLE_MEMBERS, check_alpha, check_bool, check_choice
 from pagar_bench.validation import is_int
 
 
@@ -183,9 +183,7 @@ class StateReward(LearnedReward):
     ):
         super().__init__(observation_space, action_space, **common)
         self._set_network_options(hidden, activation)
-        if not isinstance(use_next_obs, bool):
-            raise PagarBenchError(f"use_next_obs must be true or false, got {use_next_obs!r}")
-        self.use_next_obs = use_next_obs
+        self.use_next_obs = check_bool("use_next_obs", use_next_obs)
         self.net = MLP(self.feature_dim, self.hidden, 1, ACTIVATIONS[activation])
 
     def architecture(self) -> dict[str, Any]:
@@ -453,9 +451,7 @@ class AIRLReward(LearnedReward):
     ):
         super().__init__(observation_space, action_space, **common)
         self._set_network_options(hidden, activation)
-        if not isinstance(shaping, bool):
-            raise PagarBenchError(f"shaping must be true or false, got {shaping!r}")
-        self.shaping = shaping
+        self.shaping = check_bool("shaping", shaping)
         self.g_net = MLP(self.feature_dim, self.hidden, 1, ACTIVATIONS[activation])
         self.h_net = MLP(self.feature_dim, self.hidden, 1, ACTIVATIONS[activation]) if shaping else None
         self._reading = "f"
