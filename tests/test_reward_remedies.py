@@ -27,6 +27,7 @@ from pagar_bench.reward import AIRLReward, EnsembleReward, LearnedReward
 from pagar_bench.vec_env import make_task_vec_env
 from pagar_bench.wrappers import LearnedRewardWrapper, VecLearnedReward
 from digests import learner_digest
+from test_faults import _killed_at_iteration
 from test_reward import transitions
 from tiny import tiny
 
@@ -299,24 +300,32 @@ def test_the_saved_ensemble_is_the_mean_of_its_snapshots_and_round_trips(algo, e
 
 
 @pytest.mark.parametrize("algo", ["gail", "pagar-gail"])
-def test_a_learner_with_replay_and_ensemble_continues_from_its_checkpoint_exactly(algo, tmp_path):
+def test_a_learner_with_replay_and_ensemble_saves_its_memory_and_resumes_exactly(algo, tmp_path, monkeypatch):
     settings = tiny(algo, disc_replay=2, reward_ensemble=2)
     per_iteration = 128 if algo.startswith("pagar") else 64
-    for start in (0, 3):  # from the frame-0 checkpoint (no snapshot yet) and from the middle
-        learner = learner_class(algo)(TASK, demos=2, seed=4, **settings)
-        if start:
-            learner.learn(start * per_iteration)
-        learner.save(tmp_path / f"ckpt{start}", training_state=True)
-        state = learner._extra_state()
-        learner.learn(5 * per_iteration)
-        back = Learner.load(tmp_path / f"ckpt{start}", demos=learner.demos)  # the RNG streams as saved
-        assert back._extra_state() == state
-        if start:
-            assert len(back.memory.replay.batches) == 2 and len(back.memory.snapshots.states) == 2
-        back.learn(5 * per_iteration)
-        assert learner_digest(back) == learner_digest(learner)
-        batch = _batch()
-        np.testing.assert_array_equal(back.export_reward().reward(**batch), learner.export_reward().reward(**batch))
+    learner = learner_class(algo)(TASK, demos=2, seed=4, **settings)
+    learner.learn(3 * per_iteration)
+    learner.save(tmp_path / "ckpt", training_state=True)
+    back = Learner.load(tmp_path / "ckpt", demos=learner.demos)
+    assert back._extra_state() == learner._extra_state() and back._extra_state()["reward_snapshots"] == 2
+    assert len(back.memory.replay.batches) == 2 and set(back._extra_tensors()) == set(learner._extra_tensors())
+    assert all(torch.equal(v, learner._extra_tensors()[k]) for k, v in back._extra_tensors().items())
+    assert learner_digest(back) == learner_digest(learner)  # the trained reward among them (irl_reward)
+    batch = _batch()
+    np.testing.assert_array_equal(back.export_reward().reward(**batch), learner.export_reward().reward(**batch))
+    # a run killed in its first iteration resumes from its frame-0 checkpoint (the ensemble then
+    # the reward itself, no snapshot taken) to the weights and saved reward of an uninterrupted one
+    run = training.RunConfig(algo=algo, task=TASK, demos=2, frames=4 * per_iteration, seed=4,
+                             eval_every=2 * per_iteration, eval_episodes=2, final_eval_episodes=2, overrides=settings)
+    reference = training.train(run, tmp_path / "reference", tensorboard=False)
+    with monkeypatch.context() as m:
+        _killed_at_iteration(m, algo, 1)
+        with pytest.raises(KeyboardInterrupt):
+            training.train(run, tmp_path / "killed", tensorboard=False)
+    resumed = training.resume(tmp_path / "killed", tensorboard=False)
+    assert learner_digest(resumed["_learner"]) == learner_digest(reference["_learner"])
+    np.testing.assert_array_equal(LearnedReward.load(tmp_path / "killed" / "reward").reward(**batch),
+                                  LearnedReward.load(tmp_path / "reference" / "reward").reward(**batch))
 
 
 # --------------------------------------------------------------------------- the cards

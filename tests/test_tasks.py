@@ -4,7 +4,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import pagar_bench
+import pagar_bench  # noqa: F401  (registers PAGAR/*)
 from pagar_bench import tasks
 from pagar_bench.errors import PagarBenchError, UnknownTaskError
 
