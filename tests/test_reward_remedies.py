@@ -408,3 +408,35 @@ def test_the_defaults_leave_every_learner_as_it_was():
         assert learner.reward.serve_as is None
         batch = learner.agents[0].collect().transitions()
         assert learner.irl.prepare(batch) is batch
+
+
+# --------------------------------------------------------------------------- benchmarks/transfer_remedies.py
+
+
+@pytest.mark.slow
+def test_the_remedies_benchmark_measures_every_reading_keeps_each_run_and_tabulates_them(tmp_path, monkeypatch):
+    from script_modules import load_script
+
+    bench = load_script("benchmarks/transfer_remedies.py")
+    folder = bench.run_folder(tmp_path, "gail_ens2", TASK, 2, 100)
+    job = {"folder": str(folder), "name": "gail_ens2", "algo": "gail", "task": TASK, "demos": 2, "seed": 100,
+           "frames": 256, "overrides": tiny("gail", reward_ensemble=2), "eval_episodes": 2, "final_eval_episodes": 2,
+           "transfer_frames": 64, "episodes": 2}
+    row = bench.one(job)
+    # the card recommends none: as trained first, then the discriminator's other two readings
+    assert row["default_reading"] == "log(1-D)-log(D)"
+    assert list(row["transfer"]) == ["log(1-D)-log(D)", "-log(D)", "log(1-D)"]
+    assert all(0.0 <= v <= 1.0 for v in row["transfer"].values())
+    assert len(set(row["transfer_frames"].values())) == 1 and min(row["transfer_frames"].values()) >= 64  # SB3 rounds up
+    assert row["frames"] == 256 and row["protagonist_frames"] == 256 and 0.0 <= row["success"] <= 1.0
+    entries = {r: json.loads((folder / f"transfer_{bench.reading_slug(r)}.json").read_text()) for r in row["transfer"]}
+    assert {e["reading"] for e in entries.values()} == set(row["transfer"])  # each measured in its own reading
+    assert {e["budget"] for e in entries.values()} == {64}
+    assert LearnedReward.load(folder / "reward").kind == "ensemble"
+    # done is done: the row is read back, nothing trains or measures again
+    monkeypatch.setattr(training, "train", lambda *a, **k: pytest.fail("trained again"))
+    assert bench.one(job) == row
+    (table,) = bench.summary(tmp_path)
+    assert table["name"] == "gail_ens2" and table["seeds"] == [100] and table["transfer"] == row["transfer"]
+    assert bench.main(["--summary", "--out", str(tmp_path)]) == 0
+    assert json.loads((tmp_path / "summary.json").read_text())["rows"] == [table]
