@@ -110,7 +110,8 @@ def summary(out: Path) -> list[dict]:
         groups.setdefault((r["name"], r["task"], r["demos"]), []).append(r)
     table = []
     for (name, task, demos), rs in sorted(groups.items()):
-        readings = list(dict.fromkeys(k for r in rs for k in r["transfer"]))
+        # the card's reading first (a row's JSON keeps its keys sorted)
+        readings = list(dict.fromkeys([rs[0]["default_reading"], *(k for r in rs for k in sorted(r["transfer"]))]))
         mean = lambda xs: round(sum(xs) / len(xs), 3) if xs else None  # noqa: E731
         table.append({"name": name, "algo": rs[0]["algo"], "task": task, "demos": demos, "overrides": rs[0]["overrides"],
                       "seeds": [r["seed"] for r in rs], "default_reading": rs[0]["default_reading"],
