@@ -30,6 +30,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "iq_learn_diagnosis"
+DEFAULT_TASK = "PAGAR/DoorKey-6x6-v0"
 
 
 def _parse_value(text: str):
@@ -124,7 +125,7 @@ def plot(table: list[dict], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--task", default="PAGAR/DoorKey-6x6-v0")
+    parser.add_argument("--task", default=DEFAULT_TASK)
     parser.add_argument("--demos", type=int, nargs="+", default=[10, 1])
     parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101])
     parser.add_argument("--frames", type=int, help="IQ-Learn's frames (default: the minigrid board's budget for the task)")
@@ -162,7 +163,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['fresh_ppo_success']:>10.2f}")
     from pagar_bench.provenance import git_commit, versions
 
-    out = OUT / f"{args.name}.json"
+    # one log per invocation; another task's beside the default task's, not over it
+    task_part = "" if args.task == DEFAULT_TASK else f"__{args.task.split('/')[-1]}"
+    out = OUT / f"{args.name}{task_part}.json"
     write_json_atomic(out, {"benchmark": "iq_learn_diagnosis", "config": vars(args), "rows": rows,
                             "git_commit": git_commit(), "versions": versions()})
     print(f"wrote {out}")
