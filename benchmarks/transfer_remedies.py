@@ -82,6 +82,8 @@ def one(job: dict) -> dict:
     record = json.loads((folder / "run.json").read_text())  # as written (a resumed run's too)
     trained = time.perf_counter() - start
     default, readings = readings_of(folder / "reward")
+    if job.get("readings"):  # the card's reading always, then those asked for
+        readings = [r for r in readings if r == default or r in job["readings"]]
     entries = {}
     for reading in readings:
         path = folder / f"transfer_{reading_slug(reading)}.json"
@@ -145,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--final-eval-episodes", type=int, help="default: the suite's")
     parser.add_argument("--transfer-frames", type=int, help="the fresh PPO's (default: the run's protagonist frames)")
     parser.add_argument("--episodes", type=int, default=100, help="held-out episodes the fresh PPO is judged on")
+    parser.add_argument("--readings", nargs="+", metavar="READING",
+                        help="measure the card's reading and these only (default: every reading of the kind)")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--summary", action="store_true", help="tabulate the finished runs and stop")
@@ -169,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [{"folder": str(run_folder(args.out, name, task, args.demos, seed)), "name": name, "algo": args.algo,
              "task": task, "demos": args.demos, "seed": seed, "frames": args.frames, "overrides": overrides,
              "eval_episodes": args.eval_episodes, "final_eval_episodes": args.final_eval_episodes,
-             "transfer_frames": args.transfer_frames, "episodes": args.episodes} for seed in args.seeds]
+             "transfer_frames": args.transfer_frames, "episodes": args.episodes, "readings": args.readings}
+            for seed in args.seeds]
     with mp.get_context("spawn").Pool(max(1, args.jobs), maxtasksperchild=1) as pool:
         rows = pool.map(one, jobs, chunksize=1)
     print_table(summary(args.out))
