@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -403,6 +404,8 @@ def test_discrete_task_is_refused():
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not any(shutil.which(c) for c in ("c++", "g++", "clang++")),
+                    reason="torch.compile on CPU needs a C++ compiler")
 def test_compiled_gradients_equal_eager():
     """SACConfig.compile: torch.compile'd gradients equal the eager ones (float32, fused kernels
     sum in another order: a tolerance, not bit for bit)."""
