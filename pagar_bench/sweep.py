@@ -163,12 +163,20 @@ _GITIGNORE = "# written by pagar-bench sweep: runs/*.json are the results; the r
 
 # ---------------------------------------------------------------------------------- the job
 
-def _train_in(config: Any, workdir: Path, artifacts: bool, transfer: bool = False) -> dict[str, Any]:
+def _train_in(config: Any, workdir: Path) -> dict[str, Any]:
     from pagar_bench.training import train
 
     record = train(config, workdir, tensorboard=False, resume=True)  # a fresh folder: a fresh run
     record.pop("_learner", None)
-    if transfer:  # the transfer metric, before the record lands: the record is the commit point
+    return record
+
+
+def _finish(record: dict[str, Any], workdir: Path, artifacts: bool, transfer: bool) -> dict[str, Any]:
+    """The job's result for a trained run: with ``transfer`` its record with the transfer
+    metric (measured on the reward the run saved in ``workdir``), with ``artifacts`` the files
+    of its ``learner/`` and ``reward/``. A failed measurement raises here, after training: the
+    trained run stays in ``workdir`` and the next attempt measures it without training again."""
+    if transfer:  # before the record lands: the record is the commit point
         from pagar_bench.transfer import entry_for, measure
 
         if entry_for(record) is None:
@@ -187,27 +195,30 @@ def run_cell(run: dict[str, Any], artifacts: bool = True, workdir: str | None = 
     ``artifacts``, the files of its ``learner/`` and ``reward/`` as bytes.
 
     With ``workdir`` the run trains there and resumes from a checkpoint a killed attempt
-    left (a checkpoint that cannot be resumed is discarded); without, in a temporary
-    folder. With ``transfer`` a fresh agent then trains on the run's saved reward
-    (:func:`pagar_bench.transfer.measure`) and the record carries the result. The record and
-    artifacts are returned, not kept: they are the caller's to write.
+    left (a checkpoint that cannot be resumed is discarded; a finished run is not trained
+    again); without, in a temporary folder. With ``transfer`` a fresh agent then trains on
+    the run's saved reward (:func:`pagar_bench.transfer.measure`) and the record carries the
+    result. The record and artifacts are returned, not kept: they are the caller's to write.
     """
     from pagar_bench.training import RunConfig
 
     config = RunConfig(**run)
     if workdir is None:
         with tempfile.TemporaryDirectory(prefix="pagar-bench-run-") as tmp:
-            return _train_in(config, Path(tmp), artifacts, transfer)
+            return _finish(_train_in(config, Path(tmp)), Path(tmp), artifacts, transfer)
     folder = Path(workdir)
+    record = None
     if folder.is_dir() and any(folder.iterdir()):
         try:
-            return _train_in(config, folder, artifacts, transfer)
+            record = _train_in(config, folder)
         except DivergedError:
             raise
         except PagarBenchError:
             shutil.rmtree(folder)  # not resumable: start over
-    folder.mkdir(parents=True, exist_ok=True)
-    return _train_in(config, folder, artifacts, transfer)
+    if record is None:
+        folder.mkdir(parents=True, exist_ok=True)
+        record = _train_in(config, folder)
+    return _finish(record, folder, artifacts, transfer)
 
 
 def _commit(root: Path, cell: Cell, result: dict[str, Any], keep_artifacts: bool) -> None:
@@ -492,6 +503,9 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
     """
     from tqdm import tqdm
 
+    if config.transfer and job is not run_cell:
+        raise PagarBenchError("transfer is measured by the sweep's own job (run_cell); a custom job measures "
+                              "nothing: run `pagar-bench transfer` on its results instead")
     start = time.time()
     cells = grid(config)
     by_name = {c.name: c for c in cells}
@@ -527,10 +541,9 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
         def launch(cell: Cell) -> str:
             attempts[cell.name] = attempts.get(cell.name, 0) + 1
             args: tuple = (dataclasses.asdict(cell.run), config.artifacts)
-            workdir_given = shared_disk and job is run_cell
-            if config.transfer and not workdir_given:
+            if config.transfer and job is run_cell and not shared_disk:
                 args += (None, True)
-            if workdir_given:
+            if shared_disk and job is run_cell:
                 workdir = root / "partial" / cell.name
                 stale = _stale_checkpoint(workdir, cell.run)
                 if stale:

@@ -269,3 +269,35 @@ def test_a_sweep_with_transfer_lands_each_record_with_its_measurement(tmp_path, 
     assert report.completed and not report.failed
     landed = load_run(next((tmp_path / "out" / "runs").glob("*.json")))
     assert on_board(landed) is not None and (tmp_path / "out" / "artifacts" / report.completed[0] / "reward").is_dir()
+
+
+def test_a_failed_measurement_keeps_the_trained_run_and_does_not_train_it_again(tmp_path, monkeypatch):
+    """A sweep cell killed during its measurement restarts with a finished run in its folder: the
+    measurement failing again must not discard that run (the folder is kept, nothing retrains)."""
+    import pagar_bench.sweep as sweep_module
+    import pagar_bench.transfer as transfer_module
+    from pagar_bench.protocol import SweepConfig
+
+    trained = []
+
+    def fake_train_in(config, workdir):
+        trained.append(workdir)
+        return make_record()
+
+    def failing_measure(record, reward_dir):
+        raise PagarBenchError("the reward is not the run's")
+
+    monkeypatch.setattr(sweep_module, "_train_in", fake_train_in)
+    monkeypatch.setattr(transfer_module, "measure", failing_measure)
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "run.json").write_text("{}")  # what a finished attempt leaves
+    run = training.RunConfig(algo="gail", task=TASK, demos=2, frames=128)
+    with pytest.raises(PagarBenchError, match="not the run's"):
+        sweep_module.run_cell(dataclasses.asdict(run), True, str(work), transfer=True)
+    assert trained == [work] and (work / "run.json").is_file()
+    # a custom job cannot measure: the sweep says so instead of landing records without it
+    config = SweepConfig(results=str(tmp_path / "out"), tasks=[TASK], algos=["gail"], demos=[2], seeds=[0],
+                         transfer=True)
+    with pytest.raises(PagarBenchError, match="own job"):
+        sweep_module.sweep(config, progress=False, log=lambda m: None, job=fake_train_in)

@@ -74,8 +74,9 @@ class FIRLConfig(PPOConfig):
 
     # fields added after runs were recorded, and the value those runs had (what the sweep
     # compares a record without the field against: pagar_bench.protocol.learner_diff)
-    ADDED_FIELDS: ClassVar[dict[str, Any]] = {"policy_learner": "ppo", "sac_learning_starts": 10_000,
-                                              "sac_buffer_size": 1_000_000, "sac_batch_size": 256}
+    ADDED_FIELDS: ClassVar[dict[str, Any]] = {**PPOConfig.ADDED_FIELDS, "policy_learner": "ppo",
+                                              "sac_learning_starts": 10_000, "sac_buffer_size": 1_000_000,
+                                              "sac_batch_size": 256}
 
     def sac_config(self) -> SACConfig:
         """The settings of the SAC policy learner: SACConfig's (SB3's SAC, one env) with this
