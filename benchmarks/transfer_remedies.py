@@ -20,8 +20,9 @@ Defaults: PAGAR/DoorKey-6x6-v0, 10 demonstrations, seeds 100-104 (the leaderboar
 them). Each run is its own process (one torch thread), ``--jobs`` at a time. Resumable: a run
 whose folder holds ``row.json`` is done and not run again; a killed run continues from its
 checkpoint, and each reading's measurement is kept as it lands (``transfer_<reading>.json``).
-``--summary`` tabulates every row under ``<out>/runs/`` by variant (means over seeds) and writes
-``<out>/summary.json``.
+``--summary`` tabulates every row under ``<out>/runs/`` by variant (means over seeds), with what
+each saved reward pays a step on the expert's demonstrations and on a random policy's steps
+(:func:`reward_profile`), and writes ``<out>/summary.json``.
 """
 
 from __future__ import annotations
@@ -104,6 +105,43 @@ def one(job: dict) -> dict:
     return row
 
 
+def reward_profile(reward_dir: Path, task: str, demos: int, steps: int = 3000) -> dict:
+    """What the saved reward, in its card's reading, pays per step: on the expert's
+    demonstrations (``demos`` episodes; and at their final, goal-reaching step) and on a uniformly
+    random policy's ``steps`` transitions (seed 0); the expert episodes' mean return under it, and
+    the env's time limit. A positive reward on expert-like states with no larger pay at the goal
+    makes staying beat finishing for a fresh agent (``time_limit`` steps of it against one
+    episode's return)."""
+    import gymnasium as gym
+    import numpy as np
+
+    from pagar_bench import demos as demo_sets
+    from pagar_bench.reward import LearnedReward
+
+    reward = LearnedReward.load(reward_dir)
+    t = demo_sets.load(task, episodes=demos).transitions()
+    expert = reward.reward(t.observations, t.actions, t.next_observations, t.terminated)
+    env = gym.make(task)
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    batch: dict[str, list] = {"obs": [], "actions": [], "next_obs": [], "terminated": []}
+    for _ in range(steps):
+        action = int(rng.integers(env.action_space.n)) if hasattr(env.action_space, "n") else env.action_space.sample()
+        nxt, _, terminated, truncated, _ = env.step(action)
+        for key, value in zip(batch, (obs, action, nxt, terminated)):
+            batch[key].append(value)
+        obs = env.reset()[0] if terminated or truncated else nxt
+    random = reward.reward(**{k: np.asarray(v) for k, v in batch.items()})
+    time_limit = env.spec.max_episode_steps if env.spec is not None else None
+    env.close()
+    ends = t.terminated.astype(bool)
+    return {"reading": reward.reading, "expert_step": round(float(expert.mean()), 4),
+            "expert_final_step": round(float(expert[ends].mean()), 4) if ends.any() else None,
+            "random_step": round(float(random.mean()), 4),
+            "expert_return": round(float(expert.sum()) / max(int(t.episode_end.sum()), 1), 4),
+            "time_limit": time_limit}
+
+
 def summary(out: Path) -> list[dict]:
     """Every finished run's row, grouped by variant, task and demonstrations (means over seeds)."""
     rows = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*/row.json"))]
@@ -115,7 +153,12 @@ def summary(out: Path) -> list[dict]:
         # the card's reading first (a row's JSON keeps its keys sorted)
         readings = list(dict.fromkeys([rs[0]["default_reading"], *(k for r in rs for k in sorted(r["transfer"]))]))
         mean = lambda xs: round(sum(xs) / len(xs), 3) if xs else None  # noqa: E731
+        rewards = [run_folder(out, name, task, demos, r["seed"]) / "reward" for r in rs]
+        profiles = [reward_profile(d, task, demos) for d in rewards if d.is_dir()]
         table.append({"name": name, "algo": rs[0]["algo"], "task": task, "demos": demos, "overrides": rs[0]["overrides"],
+                      "reward_profile": {k: mean([p[k] for p in profiles if p[k] is not None])
+                                         for k in ("expert_step", "expert_final_step", "random_step", "expert_return")}
+                      if profiles else None,
                       "seeds": [r["seed"] for r in rs], "default_reading": rs[0]["default_reading"],
                       "success": mean([r["success"] for r in rs]),
                       "transfer": {k: mean([r["transfer"][k] for r in rs if k in r["transfer"]]) for k in readings},
@@ -130,8 +173,10 @@ def print_table(table: list[dict]) -> None:
           "(* the card's)")
     for t in table:
         shown = ", ".join(f"{'*' if k == t['default_reading'] else ''}{k} {v:.2f}" for k, v in t["transfer"].items())
+        p = t.get("reward_profile")
+        profile = (f"  [reward a step: expert {p['expert_step']:+.2f}, random {p['random_step']:+.2f}]" if p else "")
         print(f"{t['name']:<24} {t['task'].split('/')[-1]:<14} {t['demos']:>5} {','.join(map(str, t['seeds'])):<16} "
-              f"{t['success']:>11.2f}  {shown}")
+              f"{t['success']:>11.2f}  {shown}{profile}")
 
 
 def main(argv: list[str] | None = None) -> int:
