@@ -44,6 +44,7 @@ PAGES = {
     "throughput_sac": "docs/algorithms/sac.md",
     "leaderboard": "docs/benchmarking.md",
     "iq_learn_diagnosis": "docs/algorithms/iq_learn.md",
+    "transfer_remedies": "docs/results.md",
 }
 MARKER = re.compile(r"^<!-- table:([\w-]+) -->$", re.M)  # a block opens on a line of its own
 
@@ -346,6 +347,31 @@ def table_iq_learn_diagnosis(page: str) -> str:
             "`python benchmarks/iq_learn_diagnosis.py [--set ...] --name NAME`, tabulated by `--summary`.")
 
 
+def table_transfer_remedies() -> str:
+    """The remedies for rewards that do not train a fresh agent, on the tuning seeds."""
+    t = _load("transfer_remedies/summary.json")
+    if not t or not t["rows"]:
+        return "_not measured yet: run the commands in `benchmarks/transfer_remedies.py`'s docstring, then `--summary`_"
+    rows = ["| variant | settings | seeds | protagonist's success | fresh PPO's success by reading (the card's first) "
+            "| reward a step on the expert's demonstrations | on a random policy's steps |", "|---|---|---|---|---|---|---|"]
+    for r in t["rows"]:
+        setting = ", ".join(f"`{k}={json.dumps(v)}`" for k, v in r["overrides"].items()) or "defaults"
+        order = [r["default_reading"], *(k for k in r["transfer"] if k != r["default_reading"])]  # the card's first
+        shown = ", ".join(f"`{k}` {r['transfer'][k]:.2f}" for k in order if r["transfer"].get(k) is not None)
+        p = r.get("reward_profile") or {}
+        step = (lambda k: f"{p[k]:+.2f}" if p.get(k) is not None else "")
+        rows.append(f"| {r['name']} | {setting} | {', '.join(map(str, r['seeds']))} | {r['success']:.2f} | {shown} | "
+                    f"{step('expert_step')} | {step('random_step')} |")
+    first = t["rows"][0]
+    return ("\n".join(rows) + f"\n\n{first['task'].split('/')[-1]}, {first['demos']} demonstrations, "
+            f"{first['frames']:,} env frames a run (the minigrid board's budget), seeds 100 and up (never the "
+            "leaderboard's); then a fresh SB3 PPO on the saved reward alone for the run's protagonist frames, 100 "
+            "held-out episodes, once per reading (means over seeds). The reward columns are the saved reward in its "
+            "card's reading, averaged over the expert's steps and over 3,000 steps of a uniformly random policy "
+            "(`transfer_remedies.reward_profile`). Produced by the commands in `benchmarks/transfer_remedies.py`'s "
+            "docstring, tabulated by `--summary`.")
+
+
 def table_ablation(name: str) -> str:
     t = _load(f"ablation/{name}.json")
     if not t or not t["rows"]:
@@ -390,6 +416,7 @@ TABLES = {
     "throughput_sac": lambda page: table_throughput_sac(),
     "transfer": lambda page: table_transfer(),
     "iq_learn_diagnosis": table_iq_learn_diagnosis,
+    "transfer_remedies": lambda page: table_transfer_remedies(),
     "ablation_pagar": lambda page: table_ablation("pagar-gail-doorkey6-1demo"),
     "ablation_pagar_vail": lambda page: table_ablation("pagar-vail-doorkey6-1demo"),
 }
