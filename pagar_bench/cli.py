@@ -95,12 +95,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
           f"success {final['success_rate']:.3f} [{final['ci_low']:.3f}, {final['ci_high']:.3f}]; "
           f"reward saved to {out / 'pagar-gail' / 'reward'}")
     if args.retrain_frames > 0:
-        # the discriminator read as trained (its logit), then as a cost log(1 - D): see retrain()
-        for transform, name in ((None, "as trained, -logit D"), ("log(1-D)", "read as the cost log(1-D)")):
+        # the reward as its card serves it (on MiniGrid the cost log(1 - D)), then as it was trained
+        # (the logit), for comparison: see retrain() and docs/algorithms/gail.md
+        for as_trained, folder in ((False, "retrain-ppo"), (True, "retrain-ppo-as-trained")):
             again = retrain(out / "pagar-gail" / "reward", args.task, algo="ppo", frames=args.retrain_frames,
-                            seed=args.seed, eval_episodes=args.episodes, progress=True, transform=transform,
-                            out=out / ("retrain-ppo" if transform is None else "retrain-ppo-cost"))
+                            seed=args.seed, eval_episodes=args.episodes, progress=True, as_trained=as_trained,
+                            out=out / folder)
             f2 = again["final"]
+            name = f"as trained, {again['reading']}" if as_trained else f"its default reading, {again['reading']}"
             print(f"fresh SB3 PPO trained only on the learned reward ({name}), {again['frames']:,} frames: "
                   f"success {f2['success_rate']:.3f} [{f2['ci_low']:.3f}, {f2['ci_high']:.3f}] under the task's predicate")
     return 0

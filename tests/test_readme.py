@@ -105,7 +105,8 @@ def test_readme_python_blocks_run_as_written(tmp_path, monkeypatch):
     obs, _ = gym.make("PAGAR/DoorKey-5x5-v0").reset(seed=0)
     assert learner.policy.predict(obs, deterministic=True)[0] in range(7)
 
-    # block 3: the saved reward, read as a cost, is all a fresh SB3 PPO sees; judged by the predicate
+    # block 3: the saved reward, served as its card says (a MiniGrid discriminator: the cost), is all a
+    # fresh SB3 PPO sees; judged by the predicate
     reward, venv, agent = ns["reward"], ns["venv"], ns["agent"]
     assert isinstance(reward, LearnedReward) and reward.transform == "log(1-D)"
     assert reward.task == "PAGAR/DoorKey-5x5-v0" and reward.algorithm == learner.algo

@@ -285,9 +285,9 @@ def test_the_saved_ensemble_is_the_mean_of_its_snapshots_and_round_trips(algo, e
     assert card["architecture"]["base_kind"] == learner.irl.reward.kind and card["algorithm"] == learner.algo
     back = LearnedReward.load(tmp_path / "ens")
     assert isinstance(back, EnsembleReward)
-    if algo == "airl":  # the base kind's reading recommended: g
-        assert card["serve_as"] == "g" and back.reading == "g"
-        ensemble.read_as("g")
+    # the base kind's reading recommended: AIRL's g, a MiniGrid discriminator's cost log(1-D)
+    assert card["serve_as"] == ("g" if algo == "airl" else "log(1-D)") and back.reading == card["serve_as"]
+    ensemble.read_as(card["serve_as"])
     np.testing.assert_array_equal(back.reward(**batch), ensemble.reward(**batch))
     # the wrappers serve it unchanged
     env = LearnedRewardWrapper(gym.make(TASK), tmp_path / "ens")
@@ -394,6 +394,8 @@ def test_bad_settings_are_refused_with_a_clear_message(algo, overrides, message)
 
 
 def test_the_defaults_leave_every_learner_as_it_was():
+    from pagar_bench.algorithms.adversarial import serving_reading
+
     for config in (AdversarialConfig(), PAGARConfig()):
         assert (config.disc_replay, config.reward_ensemble, config.reward_ensemble_every, config.airl_shaping) == \
             (0, 1, 1, True)
@@ -405,7 +407,8 @@ def test_the_defaults_leave_every_learner_as_it_was():
         assert learner.memory.replay is None and learner.memory.snapshots is None
         assert learner.export_reward() is learner.reward and "irl_reward" not in learner._modules()
         assert "reward_snapshots" not in learner._extra_state() and learner._extra_tensors() == {}
-        assert learner.reward.serve_as is None
+        served = serving_reading(TASK, learner.config.transform) if learner.reward.kind == "state-action" else None
+        assert learner.reward.serve_as == served  # a discriminator on MiniGrid: the cost; f-IRL's r(s): none
         batch = learner.agents[0].collect().transitions()
         assert learner.irl.prepare(batch) is batch
 
@@ -423,9 +426,9 @@ def test_the_remedies_benchmark_measures_every_reading_keeps_each_run_and_tabula
            "frames": 256, "overrides": tiny("gail", reward_ensemble=2), "eval_episodes": 2, "final_eval_episodes": 2,
            "transfer_frames": 64, "episodes": 2}
     row = bench.one(job)
-    # the card recommends none: as trained first, then the discriminator's other two readings
-    assert row["default_reading"] == "log(1-D)-log(D)"
-    assert list(row["transfer"]) == ["log(1-D)-log(D)", "-log(D)", "log(1-D)"]
+    # the card recommends the cost on MiniGrid: that first, then the discriminator's other two readings
+    assert row["default_reading"] == "log(1-D)"
+    assert list(row["transfer"]) == ["log(1-D)", "log(1-D)-log(D)", "-log(D)"]
     assert all(0.0 <= v <= 1.0 for v in row["transfer"].values())
     assert len(set(row["transfer_frames"].values())) == 1 and min(row["transfer_frames"].values()) >= 64  # SB3 rounds up
     assert row["frames"] == 256 and row["protagonist_frames"] == 256 and 0.0 <= row["success"] <= 1.0

@@ -50,7 +50,7 @@ def test_a_fresh_ppo_trains_on_the_runs_reward_alone_and_its_result_joins_the_re
     assert entry["protocol"] == TRANSFER_PROTOCOL and entry["task"] == TASK and entry["algo"] == "ppo"
     assert entry["budget"] == 256 and entry["frames"] >= 256 and entry["seed"] == record["seed"]
     assert entry["episodes"] == 5 and entry["successes"] / 5 == entry["success_rate"]
-    assert entry["reading"] == "log(1-D)-log(D)" and entry["deterministic"] is False  # the card names no other
+    assert entry["reading"] == "log(1-D)" and entry["deterministic"] is False  # a MiniGrid card serves the cost
     assert entry["ci_low"] <= entry["success_rate"] <= entry["ci_high"] and entry["wall_time_s"] > 0
     measured = validate_run({**record, "transfer": [entry]})
     assert entry_for(measured) == entry
@@ -301,3 +301,16 @@ def test_a_failed_measurement_keeps_the_trained_run_and_does_not_train_it_again(
                          transfer=True)
     with pytest.raises(PagarBenchError, match="own job"):
         sweep_module.sweep(config, progress=False, log=lambda m: None, job=fake_train_in)
+
+
+@pytest.mark.parametrize("task, transform, served", [
+    ("PAGAR/DoorKey-5x5-v0", "log(1-D)-log(D)", "log(1-D)"),  # a goal task: the cost, not the logit
+    ("PAGAR/DoorKey-5x5-v0", "log(1-D)", None),  # trained as a cost already
+    ("PAGAR/InvertedPendulum-v0", "log(1-D)-log(D)", None),  # MuJoCo: as trained
+    ("PAGAR/InvertedPendulum-v0", "-log(D)", None),
+])
+def test_a_discriminator_reward_is_served_as_a_cost_on_minigrid_and_as_trained_elsewhere(task, transform, served):
+    from pagar_bench.algorithms.adversarial import serving_reading
+
+    assert serving_reading(task, transform) == served
+    assert serving_reading("NoSuchTask-v0", transform) is None  # an unknown id: as trained

@@ -98,6 +98,7 @@ def make_irl(name: str, reward_space: tuple, config: AdversarialConfig, algorith
                          **({"vail_head": config.vail_head} if name == "vail" else {}))
     if config.init == "torch-ac":
         torch_ac_init(reward)
+    reward.serve_as = serving_reading(task_id, config.transform)
     if name == "gail":
         return GAILObjective(reward, grad_penalty=config.grad_penalty)
     if name == "vail":
@@ -105,6 +106,23 @@ def make_irl(name: str, reward_space: tuple, config: AdversarialConfig, algorith
                              beta_reset=config.beta_reset, beta_update=config.beta_update,
                              reward_z=config.vail_reward_z)
     raise ValueError(name)
+
+
+def serving_reading(task_id: str, transform: str) -> str | None:
+    """The reading a fresh agent is served of a discriminator reward trained as ``transform`` on
+    ``task_id`` (its card's ``serve_as``; None: as trained). On MiniGrid, where an episode ends
+    only at the goal, the logit log(1-D) - log(D) pays every expert-like step a positive amount
+    and the goal step no more, so an agent that stays among such states until the time limit
+    out-earns one that finishes; it is served as the cost log(1-D), which pays only for ending
+    well (docs/algorithms/gail.md, "The reading a fresh agent gets"). Elsewhere: as trained."""
+    from pagar_bench.errors import UnknownTaskError
+    from pagar_bench.tasks import spec
+
+    try:
+        family = spec(task_id).family
+    except UnknownTaskError:  # a user's own env: no family known, as trained
+        return None
+    return "log(1-D)" if transform == "log(1-D)-log(D)" and family == "minigrid" else None
 
 
 def _make_airl(reward_space: tuple, config: AdversarialConfig, algorithm: str, task_id: str,
