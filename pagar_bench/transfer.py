@@ -86,6 +86,8 @@ def measure(record: dict[str, Any], reward_dir: str | Path, task: str | None = N
         raise PagarBenchError(f"a fresh agent needs at least one frame; {record_cell_name(record)} has "
                               f"{record['protagonist_frames']} protagonist frames: give frames")
     check_reward(record, Path(reward_dir))
+    if reading is None:
+        reading = served_reading(Path(reward_dir))
     algo = default_algo(target)
     deterministic = algo == "sac"
     start = time.time()
@@ -98,6 +100,21 @@ def measure(record: dict[str, Any], reward_dir: str | Path, task: str | None = N
             "deterministic": deterministic, "reading": result["reading"], "success_rate": final["success_rate"],
             "ci_low": final["ci_low"], "ci_high": final["ci_high"], "mean_return": final["mean_return"],
             "wall_time_s": round(time.time() - start, 2), "git_commit": git_commit(), "git_dirty": git_dirty()}
+
+
+def served_reading(reward_dir: Path) -> str | None:
+    """The reading the metric serves a saved reward in: its card's ``serve_as``; for a
+    discriminator reward saved before the cards named one, the reading a learner of this code
+    would recommend for it (:func:`pagar_bench.algorithms.adversarial.serving_reading`: the
+    cost log(1-D) on MiniGrid), so that every entry of a board is measured in the same
+    reading; None: as trained."""
+    from pagar_bench.algorithms.adversarial import serving_reading
+    from pagar_bench.reward import LearnedReward
+
+    reward = LearnedReward.load(reward_dir, as_trained=True)
+    if reward.serve_as is not None or reward.kind != "state-action" or not reward.task:
+        return None  # the card's own recommendation (retrain applies it), or a kind with one reading
+    return serving_reading(reward.task, reward.transform)
 
 
 def measure_job(record: dict[str, Any], reward_dir: str, task: str, frames: int | None, episodes: int

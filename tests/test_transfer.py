@@ -314,3 +314,19 @@ def test_a_discriminator_reward_is_served_as_a_cost_on_minigrid_and_as_trained_e
 
     assert serving_reading(task, transform) == served
     assert serving_reading("NoSuchTask-v0", transform) is None  # an unknown id: as trained
+
+
+def test_a_discriminator_reward_saved_before_cards_named_a_reading_is_measured_as_a_new_one_would_be(trained, tmp_path):
+    """An older MiniGrid card without serve_as: the metric serves it the cost, as this code's learners
+    recommend, so a board never mixes readings; a card that names one keeps it."""
+    from pagar_bench.transfer import served_reading
+
+    record, reward = trained
+    old = tmp_path / "old"
+    shutil.copytree(reward, old)
+    card = json.loads((old / "config.json").read_text())
+    assert card["serve_as"] == "log(1-D)"
+    card.pop("serve_as")
+    (old / "config.json").write_text(json.dumps(card))
+    assert served_reading(old) == "log(1-D)"
+    assert served_reading(reward) is None  # its card says it: retrain applies it
