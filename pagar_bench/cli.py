@@ -95,9 +95,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
           f"success {final['success_rate']:.3f} [{final['ci_low']:.3f}, {final['ci_high']:.3f}]; "
           f"reward saved to {out / 'pagar-gail' / 'reward'}")
     if args.retrain_frames > 0:
-        # the reward as its card serves it (on MiniGrid the cost log(1 - D)), then as it was trained
-        # (the logit), for comparison: see retrain() and docs/algorithms/gail.md
-        for as_trained, folder in ((False, "retrain-ppo"), (True, "retrain-ppo-as-trained")):
+        # the reward as it was trained (the logit), for comparison, then as its card serves it (on
+        # MiniGrid the cost log(1 - D)), the demo's last line: see retrain() and docs/algorithms/gail.md
+        for as_trained, folder in ((True, "retrain-ppo-as-trained"), (False, "retrain-ppo")):
             again = retrain(out / "pagar-gail" / "reward", args.task, algo="ppo", frames=args.retrain_frames,
                             seed=args.seed, eval_episodes=args.episodes, progress=True, as_trained=as_trained,
                             out=out / folder)
