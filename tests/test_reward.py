@@ -431,22 +431,22 @@ def test_load_refuses_a_serve_as_the_kind_cannot_be_read_as(envs, tmp_path, kind
 
 def test_a_learner_that_sets_serve_as_saves_it_and_a_fresh_agent_gets_that_reading(tmp_path, tiny_config):
     """The mechanism a learner recommends a reading with (which one each learner recommends
-    is its own decision: the registered learners set none)."""
+    is its own decision: a MiniGrid discriminator the cost, docs/algorithms/gail.md)."""
     from pagar_bench.algorithms.gail import GAIL
     from pagar_bench.retrain import retrain
 
     class ServedGAIL(GAIL):
         def _build(self):
             super()._build()
-            self.reward.serve_as = "log(1-D)"
+            self.reward.serve_as = "-log(D)"
 
     learner = ServedGAIL(DOORKEY, demos=2, seed=0, **tiny_config("gail")).learn(128)
     assert learner.reward.reading == "log(1-D)-log(D)"  # it trains as configured
     learner.save(tmp_path / "learner")
-    assert json.loads((tmp_path / "learner" / "reward" / "config.json").read_text())["serve_as"] == "log(1-D)"
+    assert json.loads((tmp_path / "learner" / "reward" / "config.json").read_text())["serve_as"] == "-log(D)"
     record = retrain(tmp_path / "learner" / "reward", DOORKEY, algo="a2c", frames=32, eval_episodes=2)
-    assert record["reading"] == "log(1-D)"
+    assert record["reading"] == "-log(D)"
     record = retrain(tmp_path / "learner" / "reward", DOORKEY, algo="a2c", frames=32, eval_episodes=2,
                      as_trained=True)
     assert record["reading"] == "log(1-D)-log(D)"
-    assert GAIL(DOORKEY, demos=2, seed=0, **tiny_config("gail")).reward.serve_as is None
+    assert GAIL(DOORKEY, demos=2, seed=0, **tiny_config("gail")).reward.serve_as == "log(1-D)"  # the default
