@@ -541,19 +541,20 @@ def sweep(config: SweepConfig, *, progress: bool = True, log: Callable[[str], No
         def launch(cell: Cell) -> str:
             attempts[cell.name] = attempts.get(cell.name, 0) + 1
             args: tuple = (dataclasses.asdict(cell.run), config.artifacts)
-            if config.transfer and job is run_cell and not shared_disk:
-                args += (None, True)
-            if shared_disk and job is run_cell:
-                workdir = root / "partial" / cell.name
-                stale = _stale_checkpoint(workdir, cell.run)
-                if stale:
-                    # its record would be refused by the next plan(): start over
-                    say(f"discard the checkpoint of {cell.name}, made with other settings "
-                        f"({describe_diff(stale)}); start over")
-                    shutil.rmtree(workdir, ignore_errors=True)
-                if (workdir / "checkpoint").is_dir():
-                    say(f"resume {cell.name} from its last checkpoint")
-                args += (str(workdir.resolve()),) + ((True,) if config.transfer else ())
+            if job is run_cell:  # the sweep's own job: where it trains, and whether it measures transfer
+                workdir = None
+                if shared_disk:
+                    folder = root / "partial" / cell.name
+                    stale = _stale_checkpoint(folder, cell.run)
+                    if stale:
+                        # its record would be refused by the next plan(): start over
+                        say(f"discard the checkpoint of {cell.name}, made with other settings "
+                            f"({describe_diff(stale)}); start over")
+                        shutil.rmtree(folder, ignore_errors=True)
+                    if (folder / "checkpoint").is_dir():
+                        say(f"resume {cell.name} from its last checkpoint")
+                    workdir = str(folder.resolve())
+                args += (workdir, config.transfer)
             backend.submit(cell.name, job, args)
             return cell.name
 

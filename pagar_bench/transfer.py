@@ -109,12 +109,13 @@ def served_reading(reward_dir: Path) -> str | None:
     cost log(1-D) on MiniGrid), so that every entry of a board is measured in the same
     reading; None: as trained."""
     from pagar_bench.algorithms.adversarial import serving_reading
-    from pagar_bench.reward import LearnedReward
+    from pagar_bench.reward import CONFIG_FILE, REWARD_KINDS
+    from pagar_bench.reward.card import read_config
 
-    reward = LearnedReward.load(reward_dir, as_trained=True)
-    if reward.serve_as is not None or reward.kind != "state-action" or not reward.task:
+    card = read_config(Path(reward_dir) / CONFIG_FILE, REWARD_KINDS)  # checked; no network is built
+    if card.get("serve_as") is not None or card["kind"] != "state-action" or not card.get("task"):
         return None  # the card's own recommendation (retrain applies it), or a kind with one reading
-    return serving_reading(reward.task, reward.transform)
+    return serving_reading(card["task"], card["architecture"]["transform"])
 
 
 def measure_job(record: dict[str, Any], reward_dir: str, task: str, frames: int | None, episodes: int
