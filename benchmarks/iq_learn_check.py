@@ -15,7 +15,6 @@ JSON, atomically.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -25,13 +24,6 @@ from typing import Any
 import numpy as np
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "iq_learn_check.json"
-
-
-def _parse_value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
 
 
 def run_seed(task: str, seed: int, frames: list[int], episodes: int, demos: int,
@@ -72,14 +64,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=50, help="held-out episodes per evaluation")
     parser.add_argument("--demos", type=int, default=10, help="optimal demonstration episodes")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="IQLearnConfig override (JSON value), repeatable")
+                        help="IQLearnConfig override, typed by its field, repeatable")
     parser.add_argument("--jobs", type=int, default=1, help="seeds trained at once (one process each)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON file to write")
     args = parser.parse_args()
-    overrides = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        overrides[key] = _parse_value(value)
+    from pagar_bench.cli import _parse_overrides
+
+    overrides = _parse_overrides(args.set, "iq-learn")  # typed by IQLearnConfig
     frames = sorted(args.frames)
 
     start = time.perf_counter()

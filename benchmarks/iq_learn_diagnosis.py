@@ -33,13 +33,6 @@ OUT = ROOT / "benchmarks" / "results" / "iq_learn_diagnosis"
 DEFAULT_TASK = "PAGAR/DoorKey-6x6-v0"
 
 
-def _parse_value(text: str):
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
 def one(task: str, demos: int, seed: int, frames: int, retrain_frames: int, overrides: dict, name: str) -> dict:
     import torch
 
@@ -151,7 +144,9 @@ def main(argv: list[str] | None = None) -> int:
         plot(table, OUT / "curves.png")
         print(f"wrote {OUT / 'summary.json'} and {OUT / 'curves.png'}")
         return 0
-    overrides = {k: _parse_value(v) for k, v in (s.split("=", 1) for s in args.set)}
+    from pagar_bench.cli import _parse_overrides
+
+    overrides = _parse_overrides(args.set, "iq-learn")  # typed by IQLearnConfig
     jobs = [(args.task, d, s, args.frames, args.retrain_frames, overrides, args.name)
             for d in args.demos for s in args.seeds]
     with mp.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:

@@ -105,41 +105,31 @@ def one(job: dict) -> dict:
     return row
 
 
-def reward_profile(reward_dir: Path, task: str, demos: int, steps: int = 3000) -> dict:
+def reward_profile(reward_dir: Path, task: str, demos: int, episodes: int = 8) -> dict:
     """What the saved reward, in its card's reading, pays per step: on the expert's
-    demonstrations (``demos`` episodes; and at their final, goal-reaching step) and on a uniformly
-    random policy's ``steps`` transitions (seed 0); the expert episodes' mean return under it, and
-    the env's time limit. A positive reward on expert-like states with no larger pay at the goal
-    makes staying beat finishing for a fresh agent (``time_limit`` steps of it against one
-    episode's return)."""
-    import gymnasium as gym
-    import numpy as np
-
+    demonstrations (``demos`` episodes; and at their final, goal-reaching step) and on
+    ``episodes`` episodes of a uniformly random policy (``demos.record``, seed 0); the expert
+    episodes' mean return under it, and the env's time limit. A positive reward on expert-like
+    states with no larger pay at the goal makes staying beat finishing for a fresh agent
+    (``time_limit`` steps of it against one episode's return)."""
     from pagar_bench import demos as demo_sets
     from pagar_bench.reward import LearnedReward
+    from pagar_bench.tasks import spec
 
     reward = LearnedReward.load(reward_dir)
+
+    def pay(t):  # the reward of a set of transitions
+        return reward.reward(t.observations, t.actions, t.next_observations, t.terminated)
+
     t = demo_sets.load(task, episodes=demos).transitions()
-    expert = reward.reward(t.observations, t.actions, t.next_observations, t.terminated)
-    env = gym.make(task)
-    rng = np.random.default_rng(0)
-    obs, _ = env.reset(seed=0)
-    batch: dict[str, list] = {"obs": [], "actions": [], "next_obs": [], "terminated": []}
-    for _ in range(steps):
-        action = int(rng.integers(env.action_space.n)) if hasattr(env.action_space, "n") else env.action_space.sample()
-        nxt, _, terminated, truncated, _ = env.step(action)
-        for key, value in zip(batch, (obs, action, nxt, terminated)):
-            batch[key].append(value)
-        obs = env.reset()[0] if terminated or truncated else nxt
-    random = reward.reward(**{k: np.asarray(v) for k, v in batch.items()})
-    time_limit = env.spec.max_episode_steps if env.spec is not None else None
-    env.close()
+    expert = pay(t)
+    random = pay(demo_sets.record(task, policy="random", episodes=episodes, seed=0).transitions())
     ends = t.terminated.astype(bool)
     return {"reading": reward.reading, "expert_step": round(float(expert.mean()), 4),
             "expert_final_step": round(float(expert[ends].mean()), 4) if ends.any() else None,
             "random_step": round(float(random.mean()), 4),
             "expert_return": round(float(expert.sum()) / max(int(t.episode_end.sum()), 1), 4),
-            "time_limit": time_limit}
+            "time_limit": spec(task).horizon}
 
 
 def summary(out: Path) -> list[dict]:

@@ -320,6 +320,11 @@ def table_transfer() -> str:
     return "\n\n".join(out)
 
 
+def _settings(overrides: dict | None) -> str:
+    """A variant's settings as the tables print them: `key=value`, ..., or "defaults"."""
+    return ", ".join(f"`{k}={json.dumps(v)}`" for k, v in (overrides or {}).items()) or "defaults"
+
+
 def table_iq_learn_diagnosis(page: str) -> str:
     """IQ-Learn's settings tried on the tuning seeds: its own success and a fresh PPO's on its reward."""
     t = _load("iq_learn_diagnosis/summary.json")
@@ -335,7 +340,7 @@ def table_iq_learn_diagnosis(page: str) -> str:
     rows = ["| task | demos | setting | seeds | final (100 ep) per seed | final mean | best checkpoint (mean) "
             "| mean of the curve | fresh PPO on its reward |", "|---|---|---|---|---|---|---|---|---|"]
     for r in t["rows"]:
-        setting = ", ".join(f"`{k}={json.dumps(v)}`" for k, v in r["overrides"].items()) or "defaults"
+        setting = _settings(r["overrides"])
         rows.append(f"| {r['task'].split('/')[-1]} | {r['demos']} | {setting} | {', '.join(map(str, r['seeds']))} | "
                     f"{each(r['final'])} | {mean(r['final'])} | {mean(r['best'])} | {mean(r['curve_mean'])} | "
                     f"{each(r['fresh_ppo'])} |")
@@ -355,7 +360,7 @@ def table_transfer_remedies() -> str:
     rows = ["| variant | settings | seeds | protagonist's success | fresh PPO's success by reading (the card's first) "
             "| reward a step on the expert's demonstrations | on a random policy's steps |", "|---|---|---|---|---|---|---|"]
     for r in t["rows"]:
-        setting = ", ".join(f"`{k}={json.dumps(v)}`" for k, v in r["overrides"].items()) or "defaults"
+        setting = _settings(r["overrides"])
         order = [r["default_reading"], *(k for k in r["transfer"] if k != r["default_reading"])]  # the card's first
         shown = ", ".join(f"`{k}` {r['transfer'][k]:.2f}" for k in order if r["transfer"].get(k) is not None)
         p = r.get("reward_profile") or {}
@@ -367,7 +372,7 @@ def table_transfer_remedies() -> str:
             f"{first['frames']:,} env frames a run (the minigrid board's budget), seeds 100 and up (never the "
             "leaderboard's); then a fresh SB3 PPO on the saved reward alone for the run's protagonist frames, 100 "
             "held-out episodes, once per reading (means over seeds). The reward columns are the saved reward in its "
-            "card's reading, averaged over the expert's steps and over 3,000 steps of a uniformly random policy "
+            "card's reading, averaged over the expert's steps and over the steps of 8 episodes of a uniformly random policy "
             "(`transfer_remedies.reward_profile`). Produced by the commands in `benchmarks/transfer_remedies.py`'s "
             "docstring, tabulated by `--summary`.")
 
@@ -385,9 +390,9 @@ def table_ablation(name: str) -> str:
     rows = [f"| variant | setting | runs | {head} | mean of the curve | final (100 ep) per seed | final mean |",
             "|---|---|---|" + "---|" * len(picks) + "---|---|---|"]
     for r in done:
-        setting = ", ".join(f"`{k}={json.dumps(v)}`" for k, v in (r["overrides"] or {}).items()) or "defaults"
+        setting = _settings(r["overrides"])
         if r.get("made_with"):  # runs made before a default changed
-            setting += " (made with " + ", ".join(f"`{k}={json.dumps(v)}`" for k, v in r["made_with"].items()) \
+            setting += " (made with " + _settings(r["made_with"]) \
                 + ", the default then)"
         at = " | ".join(f"{r['curve_mean_success'][i]:.2f}" if i < len(r["curve_mean_success"]) else "-"
                         for i in picks)
