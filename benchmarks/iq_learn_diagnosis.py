@@ -57,8 +57,9 @@ def one(task: str, demos: int, seed: int, frames: int, retrain_frames: int, over
         from pagar_bench.acceptance import evaluate
 
         greedy = evaluate(learner.policy, task, episodes=100, deterministic=True).success_rate
+    # the raw reward, as every row of the table was made (the transfer metric's protocol 1)
     fresh = retrain(folder / "reward", task, algo="ppo", frames=retrain_frames, seed=seed, eval_episodes=100,
-                    out=folder / "retrain")
+                    out=folder / "retrain", normalize_reward=False)
     fresh.pop("_model", None)
     row = {"task": task, "demos": demos, "seed": seed, "frames": record["frames"], "overrides": overrides,
             "iq_learn_success": record["final"]["success_rate"], "iq_learn_greedy_success": greedy,

@@ -76,24 +76,28 @@ def cell_settings(cell: dict, settings: dict) -> dict:
     return {k: v for k, v in settings.items() if not (cell["source"] in CONTROLS and k in CONTROL_UNUSED)}
 
 
-def cell_name(task: str, cell: dict, demos: int = DEFAULT_DEMOS) -> str:
+def cell_name(task: str, cell: dict, demos: int = DEFAULT_DEMOS, normalised: bool = False) -> str:
     """A retrain's file name; a learned reward's says its demonstration count unless it is 10
-    (the controls learn from none)."""
+    (the controls learn from none), and ``__normalised`` where the agent learned from the
+    normalised reward."""
     reading = {None: "as-trained", "log(1-D)": "cost"}[cell["transform"]]
     count = "" if cell["source"] in CONTROLS or demos == DEFAULT_DEMOS else f"__{demos}demos"
-    return f"{task.split('/')[-1]}__{cell['source']}{count}__{reading}__seed{cell['seed']}"
+    return f"{task.split('/')[-1]}__{cell['source']}{count}__{reading}{'__normalised' * normalised}__seed{cell['seed']}"
 
 
-def table_path(results: Path, task: str, demos: int = DEFAULT_DEMOS) -> Path:
+def table_path(results: Path, task: str, demos: int = DEFAULT_DEMOS, normalised: bool = False) -> Path:
     """Where a task's table goes: ``transfer.json`` for docs/results.md's DoorKey-5x5 (10 demos),
-    ``transfer_<task>.json`` otherwise, ``_<n>demos`` added for another count."""
+    ``transfer_<task>.json`` otherwise, ``_<n>demos`` added for another count, ``_normalised``
+    for an agent that learned from the normalised reward."""
     short = task.split("/")[-1]
+    tail = "_normalised" * normalised
     if demos != DEFAULT_DEMOS:
-        return results / f"transfer_{short}_{demos}demos.json"
-    return results / ("transfer.json" if short == "DoorKey-5x5-v0" else f"transfer_{short}.json")
+        return results / f"transfer_{short}_{demos}demos{tail}.json"
+    return results / (f"transfer{tail}.json" if short == "DoorKey-5x5-v0" else f"transfer_{short}{tail}.json")
 
 
-def run_cell(task: str, demos: int, frames: int, episodes: int, cell: dict, artifacts: Path | None = None) -> dict:
+def run_cell(task: str, demos: int, frames: int, episodes: int, cell: dict, artifacts: Path | None = None,
+             normalize_reward: bool = False) -> dict:
     import gymnasium as gym
     import torch
 
@@ -115,6 +119,12 @@ def run_cell(task: str, demos: int, frames: int, episodes: int, cell: dict, arti
         make = t.make if source == "env-reward" else (lambda: ConstantCost(t.make()))
         venv = make_task_vec_env([make for _ in range(16)])
         venv.seed(train_seed(seed, 500))  # the stream retrain() uses
+        if normalize_reward:  # as retrain() wraps a learned reward
+            from stable_baselines3.common.vec_env import VecNormalize
+
+            from pagar_bench.retrain import NORMALIZE_GAMMA
+
+            venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=NORMALIZE_GAMMA)
         model = make_sb3_model("ppo", venv, t, seed)
         model.learn(total_timesteps=frames)
         final = evaluate(model, t, episodes=episodes).to_dict()
@@ -125,7 +135,7 @@ def run_cell(task: str, demos: int, frames: int, episodes: int, cell: dict, arti
             hint = "" if artifacts else ": run `python benchmarks/sanity.py --preset bar` first"
             raise FileNotFoundError(f"{source_dir} is missing{hint}")
         record = retrain(source_dir, task, algo="ppo", frames=frames, seed=seed, eval_episodes=episodes,
-                         transform=cell["transform"])
+                         transform=cell["transform"], normalize_reward=normalize_reward)
         record.pop("_model", None)
         where = source_dir.resolve()
         record["reward"] = str(where.relative_to(ROOT) if where.is_relative_to(ROOT) else where)
@@ -133,10 +143,10 @@ def run_cell(task: str, demos: int, frames: int, episodes: int, cell: dict, arti
     return record
 
 
-def aggregate(task: str, out_dir: Path, seeds: list[int], demos: int = DEFAULT_DEMOS) -> dict:
+def aggregate(task: str, out_dir: Path, seeds: list[int], demos: int = DEFAULT_DEMOS, normalised: bool = False) -> dict:
     rows = {}
     for cell in plan(task, demos, seeds):
-        path = out_dir / f"{cell_name(task, cell, demos)}.json"
+        path = out_dir / f"{cell_name(task, cell, demos, normalised)}.json"
         if not path.is_file():
             continue
         rec = json.loads(path.read_text())
@@ -153,9 +163,10 @@ def clashes(task: str, out_dir: Path, seeds: list[int], settings: dict) -> list[
     demonstrations): a table of them would mix experiments under one caption."""
     out = []
     for cell in plan(task, settings["demos"], seeds):
-        path = out_dir / f"{cell_name(task, cell, settings['demos'])}.json"
+        path = out_dir / f"{cell_name(task, cell, settings['demos'], settings['normalize_reward'])}.json"
         if path.is_file():
-            made = {"artifacts": None, **json.loads(path.read_text()).get("config", {})}
+            # a retrain made before the setting existed learned from the raw reward
+            made = {"artifacts": None, "normalize_reward": False, **json.loads(path.read_text()).get("config", {})}
             wanted = cell_settings(cell, settings)
             if any(made.get(k) != v for k, v in wanted.items()):
                 out.append(f"{path.name} ({', '.join(f'{k}={made.get(k)!r}' for k in wanted)})")
@@ -173,6 +184,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sources", help=f"comma-separated subset of {', '.join(SOURCES + CONTROLS)}")
     parser.add_argument("--artifacts", type=Path, help="take the rewards from this sweep artifacts folder "
                         "(e.g. runs/minigrid/artifacts) instead of the quality-bar runs'")
+    parser.add_argument("--normalize-reward", action=argparse.BooleanOptionalAction, default=False,
+                        help="the fresh agent (and the controls') learns from the reward normalised by its "
+                             "discounted return's running std (SB3's VecNormalize, as the transfer metric's "
+                             "protocol 2 on MiniGrid); default off, as the tables of docs/results.md were made")
     parser.add_argument("--table-only", action="store_true")
     parser.add_argument("--results", type=Path, default=RESULTS, help="where the JSONs go")
     args = parser.parse_args(argv)
@@ -185,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     sources = args.sources.split(",") if args.sources else None
     settings = {"frames": args.frames, "episodes": args.episodes, "demos": args.demos,
-                "artifacts": str(args.artifacts) if args.artifacts else None}
+                "artifacts": str(args.artifacts) if args.artifacts else None, "normalize_reward": args.normalize_reward}
     clash = clashes(args.task, out_dir, seeds, settings)
     if clash:
         print(f"{out_dir} holds retrains of this table made with other settings than "
@@ -193,14 +208,14 @@ def main(argv: list[str] | None = None) -> int:
               "Give the settings they were made with, or another --results folder.", file=sys.stderr)
         return 2
     def name(cell: dict) -> str:
-        return cell_name(args.task, cell, args.demos)
+        return cell_name(args.task, cell, args.demos, args.normalize_reward)
 
     todo = [c for c in plan(args.task, args.demos, seeds, sources) if not (out_dir / f"{name(c)}.json").is_file()]
     if not args.table_only and todo:
         print(f"{len(todo)} retrains to do, {args.workers} at a time", flush=True)
         with ProcessPoolExecutor(args.workers) as pool:
-            futures = {pool.submit(run_cell, args.task, args.demos, args.frames, args.episodes, c, args.artifacts): c
-                       for c in todo}
+            futures = {pool.submit(run_cell, args.task, args.demos, args.frames, args.episodes, c, args.artifacts,
+                                   args.normalize_reward): c for c in todo}
             for fut in as_completed(futures):
                 cell = futures[fut]
                 try:
@@ -212,11 +227,13 @@ def main(argv: list[str] | None = None) -> int:
                 write_json_atomic(out_dir / f"{name(cell)}.json", rec, indent=1)
                 print(f"{name(cell)}: success {rec['final']['success_rate']:.2f} "
                       f"({rec['wall_time_s']:.0f} s)", flush=True)
-    result = aggregate(args.task, out_dir, seeds, args.demos)
+    result = aggregate(args.task, out_dir, seeds, args.demos, args.normalize_reward)
     result["config"] = {"frames": args.frames, "episodes": args.episodes, "demos": args.demos, "seeds": seeds,
                         "rewards": str(args.artifacts) if args.artifacts else "the quality-bar runs'",
-                        "retrainer": "SB3 PPO, pagar_bench.retrain defaults (16 envs, the paper's MiniGrid settings)"}
-    write_json_atomic(table_path(args.results, args.task, args.demos), result, indent=1)
+                        "normalize_reward": args.normalize_reward,
+                        "retrainer": "SB3 PPO, pagar_bench.retrain defaults (16 envs, the paper's MiniGrid settings)"
+                                     + (", the reward normalised" if args.normalize_reward else ", the raw reward")}
+    write_json_atomic(table_path(args.results, args.task, args.demos, args.normalize_reward), result, indent=1)
     print(f"\nfresh SB3 PPO, {args.frames:,} frames on the reward alone, {args.task}; held-out success, mean +- std")
     print(f"{'reward':16s} {'read as':16s} {'success':>14s} {'seeds':>6s}")
     for row in result["rows"]:

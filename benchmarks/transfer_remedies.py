@@ -48,6 +48,18 @@ def reading_slug(reading: str) -> str:
     return re.sub(r"[^A-Za-z0-9-]", "_", reading)
 
 
+#: the transfer protocol of the rows and entries written before they named theirs
+FIRST_PROTOCOL = "pagar-bench-transfer/1"
+
+
+def entry_path(folder: Path, reading: str, protocol: str) -> Path:
+    """A reading's measurement: ``transfer_<reading>.json`` under the first protocol (the
+    files made then keep their names), ``transfer-v<N>_<reading>.json`` under protocol N."""
+    version = protocol.rsplit("/", 1)[-1]
+    tag = "" if protocol == FIRST_PROTOCOL else f"-v{version}"
+    return folder / f"transfer{tag}_{reading_slug(reading)}.json"
+
+
 def readings_of(reward_dir: Path) -> tuple[str, list[str]]:
     """(the reading the reward's card recommends, every reading of its kind, that one first)."""
     from pagar_bench.reward import LearnedReward
@@ -66,9 +78,13 @@ def one(job: dict) -> dict:
     from pagar_bench.files import write_json_atomic
     from pagar_bench.tasks.suites import suite
 
+    from pagar_bench.records import TRANSFER_PROTOCOL
+
     folder = Path(job["folder"])
     if (folder / "row.json").is_file():
-        return json.loads((folder / "row.json").read_text())
+        row = json.loads((folder / "row.json").read_text())
+        if row.get("transfer_protocol", FIRST_PROTOCOL) == TRANSFER_PROTOCOL:
+            return row  # a row of an older protocol: its run stands, its readings are measured again
     grid = suite("minigrid")
     task = job["task"]
     frames = job["frames"] or grid.tasks[task]
@@ -87,7 +103,7 @@ def one(job: dict) -> dict:
         readings = [r for r in readings if r == default or r in job["readings"]]
     entries = {}
     for reading in readings:
-        path = folder / f"transfer_{reading_slug(reading)}.json"
+        path = entry_path(folder, reading, TRANSFER_PROTOCOL)
         if not path.is_file():
             entry = transfer.measure(record, folder / "reward", frames=job["transfer_frames"],
                                      episodes=job["episodes"], reading=None if reading == default else reading)
@@ -96,7 +112,7 @@ def one(job: dict) -> dict:
     row = {"name": job["name"], "algo": job["algo"], "task": task, "demos": job["demos"], "seed": job["seed"],
            "overrides": job["overrides"], "frames": record["frames"],
            "protagonist_frames": record["protagonist_frames"], "success": record["final"]["success_rate"],
-           "default_reading": default,
+           "default_reading": default, "transfer_protocol": TRANSFER_PROTOCOL,
            "transfer": {r: e["success_rate"] for r, e in entries.items()},
            "transfer_frames": {r: e["frames"] for r, e in entries.items()},
            "train_s": round(trained, 1), "transfer_s": round(sum(e["wall_time_s"] for e in entries.values()), 1),
@@ -136,16 +152,17 @@ def summary(out: Path) -> list[dict]:
     """Every finished run's row, grouped by variant, task and demonstrations (means over seeds)."""
     rows = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*/row.json"))]
     groups: dict[tuple, list[dict]] = {}
-    for r in rows:
-        groups.setdefault((r["name"], r["task"], r["demos"]), []).append(r)
+    for r in rows:  # rows of two transfer protocols never share a line
+        groups.setdefault((r["name"], r["task"], r["demos"], r.get("transfer_protocol", FIRST_PROTOCOL)), []).append(r)
     table = []
-    for (name, task, demos), rs in sorted(groups.items()):
+    for (name, task, demos, protocol), rs in sorted(groups.items()):
         # the card's reading first (a row's JSON keeps its keys sorted)
         readings = list(dict.fromkeys([rs[0]["default_reading"], *(k for r in rs for k in sorted(r["transfer"]))]))
         mean = lambda xs: round(sum(xs) / len(xs), 3) if xs else None  # noqa: E731
         rewards = [run_folder(out, name, task, demos, r["seed"]) / "reward" for r in rs]
         profiles = [reward_profile(d, task, demos) for d in rewards if d.is_dir()]
         table.append({"name": name, "algo": rs[0]["algo"], "task": task, "demos": demos, "overrides": rs[0]["overrides"],
+                      "transfer_protocol": protocol,
                       "reward_profile": {k: mean([p[k] for p in profiles if p[k] is not None])
                                          for k in ("expert_step", "expert_final_step", "random_step", "expert_return")}
                       if profiles else None,

@@ -180,10 +180,10 @@ def _cmd_retrain(args: argparse.Namespace) -> int:
 
     record = retrain(args.reward, args.task, algo=args.algo, frames=args.frames, seed=args.seed,
                      eval_episodes=args.eval_episodes, progress=not args.no_progress, out=args.out,
-                     transform=args.transform, as_trained=args.as_trained)
+                     transform=args.transform, as_trained=args.as_trained, normalize_reward=args.normalize_reward)
     final = record["final"]
     print(f"{args.algo} retrained on the {record['reward_algorithm']} reward of {record['reward_task']} "
-          f"(read {record['reading']}), "
+          f"(read {record['reading']}{', normalised' if record['normalize_reward'] else ''}), "
           f"judged on {record['task']}: success {final['success_rate']:.3f} "
           f"[{final['ci_low']:.3f}, {final['ci_high']:.3f}] over {final['episodes']} held-out episodes "
           f"({record['frames']} frames, {record['wall_time_s']:.0f} s)")
@@ -379,6 +379,9 @@ def build_parser() -> argparse.ArgumentParser:
                               "-log(D) a bonus; an AIRL reward reads as g (state-only) or f (shaped)")
     reading.add_argument("--as-trained", action="store_true",
                          help="read the reward as it was trained, whatever reading its card recommends")
+    p.add_argument("--normalize-reward", action=argparse.BooleanOptionalAction, default=None,
+                   help="the agent learns from the reward over its discounted return's running std (SB3's "
+                        "VecNormalize, rewards only; default: on for MiniGrid tasks, off otherwise)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_retrain)
 

@@ -45,8 +45,11 @@ from pagar_bench.provenance import git_commit, git_dirty, machine, versions
 from pagar_bench.tasks import spec
 
 RUN_SCHEMA_ID = "pagar-bench-run/1"  # the schema file's $id (and its "schema" const)
-#: the protocol (and its version) of the transfer entries :mod:`pagar_bench.transfer` makes now
-TRANSFER_PROTOCOL = "pagar-bench-transfer/1"
+#: the protocol (and its version) of the transfer entries :mod:`pagar_bench.transfer` makes now:
+#: 2, the fresh agent learns from the reward normalised on MiniGrid (``retrain``'s
+#: ``normalize_reward`` default; the entry's ``normalize_reward`` says); 1 (older entries, kept
+#: in their records and off the boards) from the raw reward everywhere
+TRANSFER_PROTOCOL = "pagar-bench-transfer/2"
 SCHEMA_FILE = Path(__file__).resolve().parent / "schemas" / "run.schema.json"
 MAX_RECORD_BYTES = 1 << 20  # a real record is ~5 KB (a 2000-point curve ~400 KB)
 MAX_RECORD_DEPTH = 16

@@ -29,6 +29,17 @@ from pagar_bench.wrappers.learned_reward import VecLearnedReward
 # The paper's PPO settings on MiniGrid (docs/algorithms/ppo.md); other algorithms keep SB3's defaults.
 _MINIGRID_PPO = dict(n_steps=128, batch_size=256, n_epochs=4, learning_rate=1e-3, gamma=0.99, gae_lambda=0.95,
                      ent_coef=0.01, vf_coef=0.5, clip_range=0.2)
+#: the discount VecNormalize's return estimate uses (the agents' own: the paper's and SB3's default)
+NORMALIZE_GAMMA = 0.99
+
+
+def default_normalize_reward(task: TaskSpec) -> bool:
+    """Whether a fresh agent sees the reward over the running std of its discounted return by
+    default: on MiniGrid, as our learners' PPO does there (``normalize_reward``) and as SB3's
+    zoo trains MiniGrid; elsewhere the raw reward. On MiniGrid a learned cost pays -0.5 to -10
+    a step, and an unnormalised PPO fails on scale alone: a constant cost of -1 a step trains
+    no DoorKey-6x6 agent raw and a perfect one normalised (docs/results.md)."""
+    return task.family == "minigrid"
 
 
 def make_sb3_model(algo: str, venv, task: TaskSpec, seed: int, **kwargs: Any):
@@ -52,7 +63,8 @@ def make_sb3_model(algo: str, venv, task: TaskSpec, seed: int, **kwargs: Any):
 def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "ppo", frames: int = 100_000,
             seed: int = 0, n_envs: int | None = None, eval_episodes: int = 100, deterministic: bool = False,
             progress: bool = False, out: str | os.PathLike | None = None,
-            transform: str | None = None, as_trained: bool = False) -> dict[str, Any]:
+            transform: str | None = None, as_trained: bool = False,
+            normalize_reward: bool | None = None) -> dict[str, Any]:
     """Train ``algo`` from scratch on the reward saved in ``reward_dir``, on ``task``.
 
     The reward is read as its card's ``serve_as`` recommends (as trained where it names
@@ -64,6 +76,10 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
     better than finishing; a cost only pays for ending the episode well. Whether a reading
     transfers is an empirical question per reward: ``benchmarks/transfer.py`` measures
     both against a constant cost (the results: ``docs/results.md``).
+
+    ``normalize_reward``: the agent learns from the reward over the running std of its
+    discounted return (SB3's ``VecNormalize``, rewards only; what is judged is the task's own
+    success predicate either way); default :func:`default_normalize_reward` (on for MiniGrid).
 
     Returns a record with the held-out success rate under the task's own predicate.
     """
@@ -85,8 +101,16 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
                                   f"unknown transform {transform!r} for a {reward.kind!r} reward; choose one of "
                                   f"{', '.join(reward.READINGS)}")
         reward.read_as(transform)
+    if normalize_reward is None:
+        normalize_reward = default_normalize_reward(task)
+    if not isinstance(normalize_reward, bool):
+        raise PagarBenchError(f"normalize_reward must be true, false or None (the task's default), got {normalize_reward!r}")
     venv.seed(train_seed(seed, 500))
     wrapped = VecLearnedReward(venv, reward)
+    if normalize_reward:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        wrapped = VecNormalize(wrapped, norm_obs=False, norm_reward=True, gamma=NORMALIZE_GAMMA)
     model = make_sb3_model(algo, wrapped, task, seed)
     start = time.time()
     model.learn(total_timesteps=frames, progress_bar=progress)
@@ -97,6 +121,7 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
         "reward_task": reward.task,
         "transform": getattr(reward, "transform", None),
         "reading": reward.reading,
+        "normalize_reward": normalize_reward,
         "task": task.id,
         "algo": algo,
         "frames": int(model.num_timesteps),

@@ -2,8 +2,8 @@
 
 The product's promise is that a learned reward is an env wrapper any SB3 algorithm trains
 on. :func:`measure` keeps it honest for one run: a fresh agent (SB3 PPO with the paper's
-MiniGrid settings for Discrete actions, SAC with SB3's defaults for Box: what
-:func:`pagar_bench.retrain.retrain` does) trains on the run's reward alone, read as its
+MiniGrid settings for Discrete actions, the reward normalised for it on MiniGrid; SAC with
+SB3's defaults for Box: what :func:`pagar_bench.retrain.retrain` does) trains on the run's reward alone, read as its
 card recommends (``serve_as``), for the run's protagonist frames, seeded with the run's
 seed, and is judged by the task's own success predicate on :data:`TRANSFER_EPISODES`
 held-out episodes. The result is an entry of the record's ``transfer`` list (one per task
@@ -97,8 +97,8 @@ def measure(record: dict[str, Any], reward_dir: str | Path, task: str | None = N
     final = result["final"]
     return {"protocol": TRANSFER_PROTOCOL, "task": target, "algo": algo, "frames": result["frames"], "budget": budget,
             "seed": record["seed"], "episodes": final["episodes"], "successes": final["successes"],
-            "deterministic": deterministic, "reading": result["reading"], "success_rate": final["success_rate"],
-            "ci_low": final["ci_low"], "ci_high": final["ci_high"], "mean_return": final["mean_return"],
+            "deterministic": deterministic, "normalize_reward": result["normalize_reward"], "reading": result["reading"],
+            "success_rate": final["success_rate"], "ci_low": final["ci_low"], "ci_high": final["ci_high"], "mean_return": final["mean_return"],
             "wall_time_s": round(time.time() - start, 2), "git_commit": git_commit(), "git_dirty": git_dirty()}
 
 

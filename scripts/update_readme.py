@@ -357,21 +357,25 @@ def table_transfer_remedies() -> str:
     t = _load("transfer_remedies/summary.json")
     if not t or not t["rows"]:
         return "_not measured yet: run the commands in `benchmarks/transfer_remedies.py`'s docstring, then `--summary`_"
-    rows = ["| variant | settings | seeds | protagonist's success | fresh PPO's success by reading (the card's first) "
-            "| reward a step on the expert's demonstrations | on a random policy's steps |", "|---|---|---|---|---|---|---|"]
+    rows = ["| variant | settings | seeds | protagonist's success | the fresh PPO's reward | fresh PPO's success by "
+            "reading (the card's first) | reward a step on the expert's demonstrations | on a random policy's steps |",
+            "|---|---|---|---|---|---|---|---|"]
     for r in t["rows"]:
         setting = _settings(r["overrides"])
         order = [r["default_reading"], *(k for k in r["transfer"] if k != r["default_reading"])]  # the card's first
         shown = ", ".join(f"`{k}` {r['transfer'][k]:.2f}" for k in order if r["transfer"].get(k) is not None)
         p = r.get("reward_profile") or {}
         step = (lambda k: f"{p[k]:+.2f}" if p.get(k) is not None else "")
-        rows.append(f"| {r['name']} | {setting} | {', '.join(map(str, r['seeds']))} | {r['success']:.2f} | {shown} | "
-                    f"{step('expert_step')} | {step('random_step')} |")
+        agent = "normalised" if r.get("transfer_protocol", "pagar-bench-transfer/1") != "pagar-bench-transfer/1" else "raw"
+        rows.append(f"| {r['name']} | {setting} | {', '.join(map(str, r['seeds']))} | {r['success']:.2f} | {agent} | "
+                    f"{shown} | {step('expert_step')} | {step('random_step')} |")
     first = t["rows"][0]
     return ("\n".join(rows) + f"\n\n{first['task'].split('/')[-1]}, {first['demos']} demonstrations, "
             f"{first['frames']:,} env frames a run (the minigrid board's budget), seeds 100 and up (never the "
             "leaderboard's); then a fresh SB3 PPO on the saved reward alone for the run's protagonist frames, 100 "
-            "held-out episodes, once per reading (means over seeds). The reward columns are the saved reward in its "
+            "held-out episodes, once per reading (means over seeds), learning from the raw reward (the transfer "
+            "protocol 1) or from the reward over its discounted return's running std (protocol 2, the metric's "
+            "now). The reward columns are the saved reward in its "
             "card's reading, averaged over the expert's steps and over the steps of 8 episodes of a uniformly random policy "
             "(`transfer_remedies.reward_profile`). Produced by the commands in `benchmarks/transfer_remedies.py`'s "
             "docstring, tabulated by `--summary`.")

@@ -91,7 +91,7 @@ def with_transfer(record: dict, success: float, task: str | None = None, episode
     successes = round(success * episodes)
     entry = {"protocol": TRANSFER_PROTOCOL, "task": spec(task or record["task"]).id, "algo": "ppo",
              "frames": record["protagonist_frames"], "budget": record["protagonist_frames"], "seed": record["seed"],
-             "episodes": episodes, "successes": successes, "deterministic": False, "reading": "log(1-D)-log(D)",
+             "episodes": episodes, "successes": successes, "deterministic": False, "normalize_reward": True, "reading": "log(1-D)-log(D)",
              "success_rate": successes / episodes, "ci_low": 0.0, "ci_high": 1.0, "mean_return": 0.5,
              "wall_time_s": 1.0, "git_commit": None, "git_dirty": False, **more}
     return {**record, "transfer": [*record.get("transfer", []), entry]}

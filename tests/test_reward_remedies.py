@@ -7,6 +7,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -23,6 +24,7 @@ from pagar_bench.algorithms.learner import Learner
 from pagar_bench.algorithms.pagar import PAGARConfig
 from pagar_bench.algorithms.rollout import evaluate_policy
 from pagar_bench.errors import CorruptFileError, PagarBenchError
+from pagar_bench.records import TRANSFER_PROTOCOL
 from pagar_bench.reward import AIRLReward, EnsembleReward, LearnedReward
 from pagar_bench.vec_env import make_task_vec_env
 from pagar_bench.wrappers import LearnedRewardWrapper, VecLearnedReward
@@ -432,13 +434,30 @@ def test_the_remedies_benchmark_measures_every_reading_keeps_each_run_and_tabula
     assert all(0.0 <= v <= 1.0 for v in row["transfer"].values())
     assert len(set(row["transfer_frames"].values())) == 1 and min(row["transfer_frames"].values()) >= 64  # SB3 rounds up
     assert row["frames"] == 256 and row["protagonist_frames"] == 256 and 0.0 <= row["success"] <= 1.0
-    entries = {r: json.loads((folder / f"transfer_{bench.reading_slug(r)}.json").read_text()) for r in row["transfer"]}
+    entries = {r: json.loads((folder / f"transfer-v2_{bench.reading_slug(r)}.json").read_text()) for r in row["transfer"]}
     assert {e["reading"] for e in entries.values()} == set(row["transfer"])  # each measured in its own reading
     assert {e["budget"] for e in entries.values()} == {64}
+    assert {e["protocol"] for e in entries.values()} == {row["transfer_protocol"]} == {TRANSFER_PROTOCOL}
     assert LearnedReward.load(folder / "reward").kind == "ensemble"
     # done is done: the row is read back, nothing trains or measures again
     monkeypatch.setattr(training, "train", lambda *a, **k: pytest.fail("trained again"))
     assert bench.one(job) == row
+    # a row of the first protocol: its run stands (resumed: done), its readings are measured anew
+    from pagar_bench import transfer as transfer_module
+
+    old = {k: v for k, v in row.items() if k != "transfer_protocol"}
+    (folder / "row.json").write_text(json.dumps(old))
+    for r in row["transfer"]:  # protocol 1's files keep their names and are not read as protocol 2's
+        (folder / f"transfer_{bench.reading_slug(r)}.json").write_text(json.dumps({"success_rate": 0.5}))
+    measured = []
+    monkeypatch.setattr(training, "train", lambda run, out, **k: json.loads((Path(out) / "run.json").read_text()))
+    monkeypatch.setattr(transfer_module, "measure", lambda *a, **k: measured.append(k["reading"]) or entries[
+        k["reading"] or row["default_reading"]])
+    for r in row["transfer"]:
+        (folder / f"transfer-v2_{bench.reading_slug(r)}.json").unlink()
+    again = bench.one(job)
+    assert again["transfer_protocol"] == TRANSFER_PROTOCOL and again["transfer"] == row["transfer"]
+    assert len(measured) == len(row["transfer"])
     (table,) = bench.summary(tmp_path)
     assert table["name"] == "gail_ens2" and table["seeds"] == [100] and table["transfer"] == row["transfer"]
     assert bench.main(["--summary", "--out", str(tmp_path)]) == 0

@@ -51,6 +51,7 @@ def test_a_fresh_ppo_trains_on_the_runs_reward_alone_and_its_result_joins_the_re
     assert entry["budget"] == 256 and entry["frames"] >= 256 and entry["seed"] == record["seed"]
     assert entry["episodes"] == 5 and entry["successes"] / 5 == entry["success_rate"]
     assert entry["reading"] == "log(1-D)" and entry["deterministic"] is False  # a MiniGrid card serves the cost
+    assert entry["normalize_reward"] is True  # protocol 2: the MiniGrid agent learns from the normalised reward
     assert entry["ci_low"] <= entry["success_rate"] <= entry["ci_high"] and entry["wall_time_s"] > 0
     measured = validate_run({**record, "transfer": [entry]})
     assert entry_for(measured) == entry
@@ -69,6 +70,40 @@ def test_the_reward_is_read_as_its_card_recommends_and_can_go_to_another_task(tr
     assert entry["reading"] == "log(1-D)" and entry["task"] == "PAGAR/DoorKey-6x6-v0"
     both = validate_run(with_transfer({**record, "transfer": [entry]}, 0.5))
     assert [e["task"] for e in both["transfer"]] == ["PAGAR/DoorKey-6x6-v0", TASK]
+
+
+@pytest.mark.slow
+def test_the_fresh_agent_learns_from_the_normalised_reward_on_minigrid_unless_told(trained, monkeypatch):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from pagar_bench import retrain as retrain_module
+
+    _, reward = trained
+    seen = []
+    real = retrain_module.make_sb3_model
+
+    def spy(algo, venv, task, seed, **kwargs):
+        seen.append(venv)
+        return real(algo, venv, task, seed, **kwargs)
+
+    monkeypatch.setattr(retrain_module, "make_sb3_model", spy)
+    normalised = retrain_module.retrain(reward, TASK, frames=64, eval_episodes=1)
+    raw = retrain_module.retrain(reward, TASK, frames=64, eval_episodes=1, normalize_reward=False)
+    assert normalised["normalize_reward"] is True and raw["normalize_reward"] is False
+    assert isinstance(seen[0], VecNormalize) and seen[0].norm_reward and not seen[0].norm_obs
+    assert not isinstance(seen[1], VecNormalize)
+    # the agent is judged by the task's predicate on the env itself: the wrapper only scales what it learns from
+    assert seen[0].ret_rms.count > 1 and normalised["final"]["episodes"] == 1
+    with pytest.raises(PagarBenchError, match="normalize_reward"):
+        retrain_module.retrain(reward, TASK, frames=64, eval_episodes=1, normalize_reward="yes")
+
+
+def test_an_entry_of_the_first_protocol_stays_in_its_record_and_off_the_boards():
+    record = validate_run(with_transfer(make_record(TASK, "gail"), 1.0, protocol="pagar-bench-transfer/1",
+                                        normalize_reward=False))
+    assert entry_for(record, protocol="pagar-bench-transfer/1") is not None
+    assert entry_for(record) is None and on_board(record) is None
+    assert on_board(validate_run(with_transfer(record, 0.5))) is not None  # a protocol-2 entry beside it
 
 
 def test_a_reward_that_is_not_the_runs_is_refused_before_anything_trains(tmp_path):

@@ -56,3 +56,23 @@ def test_a_one_demo_table_has_its_own_learned_cells_and_shares_the_controls(tmp_
     (out / "DoorKey-6x6-v0__env-reward__as-trained__seed3.json").write_text(json.dumps(
         {"final": {"success_rate": 0.5}, "config": {"frames": 1000, "episodes": 10}}))
     assert transfer.main([*argv, "--demos", "1"]) == 0
+
+
+def test_a_normalised_table_has_its_own_cells_and_file_and_old_cells_count_as_raw(tmp_path):
+    transfer = _transfer()
+    gail = {"source": "gail", "transform": "log(1-D)", "seed": 3}
+    assert transfer.cell_name(TASK, gail, 10, True) == "DoorKey-6x6-v0__gail__cost__normalised__seed3"
+    assert transfer.table_path(tmp_path, TASK, 10, True).name == "transfer_DoorKey-6x6-v0_normalised.json"
+    assert transfer.table_path(tmp_path, "PAGAR/DoorKey-5x5-v0", 10, True).name == "transfer_normalised.json"
+    out = tmp_path / "transfer"
+    out.mkdir()
+    _write(out, "DoorKey-6x6-v0__gail__cost__seed3", 0.0)  # made before the setting: raw
+    _write(out, "DoorKey-6x6-v0__gail__cost__normalised__seed3", 1.0, normalize_reward=True)
+    argv = ["--task", TASK, "--seeds", "3", "--frames", "1000", "--episodes", "10", "--sources", "gail",
+            "--artifacts", "runs/minigrid/artifacts", "--results", str(tmp_path), "--table-only"]
+    assert transfer.main(argv) == 0 and transfer.main([*argv, "--normalize-reward"]) == 0
+    raw = json.loads((tmp_path / "transfer_DoorKey-6x6-v0.json").read_text())
+    normalised = json.loads((tmp_path / "transfer_DoorKey-6x6-v0_normalised.json").read_text())
+    assert {r["read as"]: r["per_seed"] for r in raw["rows"]} == {"cost log(1-D)": [0.0]}
+    assert {r["read as"]: r["per_seed"] for r in normalised["rows"]} == {"cost log(1-D)": [1.0]}
+    assert normalised["config"]["normalize_reward"] is True and raw["config"]["normalize_reward"] is False
