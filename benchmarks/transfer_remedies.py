@@ -48,6 +48,8 @@ def reading_slug(reading: str) -> str:
     return re.sub(r"[^A-Za-z0-9-]", "_", reading)
 
 
+#: a discriminator reward's cost reading
+COST = "log(1-D)"
 #: the transfer protocol of the rows and entries written before they named theirs
 FIRST_PROTOCOL = "pagar-bench-transfer/1"
 
@@ -121,18 +123,22 @@ def one(job: dict) -> dict:
     return row
 
 
-def reward_profile(reward_dir: Path, task: str, demos: int, episodes: int = 8) -> dict:
-    """What the saved reward, in its card's reading, pays per step: on the expert's
-    demonstrations (``demos`` episodes; and at their final, goal-reaching step) and on
-    ``episodes`` episodes of a uniformly random policy (``demos.record``, seed 0); the expert
-    episodes' mean return under it, and the env's time limit. A positive reward on expert-like
-    states with no larger pay at the goal makes staying beat finishing for a fresh agent
-    (``time_limit`` steps of it against one episode's return)."""
+def reward_profile(reward_dir: Path, task: str, demos: int, episodes: int = 8, reading: str | None = None) -> dict:
+    """What the saved reward, in its card's reading (or ``reading``), pays per step: on the
+    expert's demonstrations (``demos`` episodes; and at their final, goal-reaching step) and on
+    ``episodes`` episodes of a uniformly random policy (``demos.record``, seed 0), with the
+    random steps' best pay; the expert episodes' mean return under it, and the env's time
+    limit. A positive reward on expert-like states with no larger pay at the goal makes staying
+    beat finishing for a fresh agent (``time_limit`` steps of it against one episode's return);
+    under a cost, a random step that costs much less than the expert's average does the same
+    once discounted (staying there forever costs best / (1 - gamma))."""
     from pagar_bench import demos as demo_sets
     from pagar_bench.reward import LearnedReward
     from pagar_bench.tasks import spec
 
     reward = LearnedReward.load(reward_dir)
+    if reading is not None:
+        reward.read_as(reading)
 
     def pay(t):  # the reward of a set of transitions
         return reward.reward(t.observations, t.actions, t.next_observations, t.terminated)
@@ -143,7 +149,7 @@ def reward_profile(reward_dir: Path, task: str, demos: int, episodes: int = 8) -
     ends = t.terminated.astype(bool)
     return {"reading": reward.reading, "expert_step": round(float(expert.mean()), 4),
             "expert_final_step": round(float(expert[ends].mean()), 4) if ends.any() else None,
-            "random_step": round(float(random.mean()), 4),
+            "random_step": round(float(random.mean()), 4), "random_best_step": round(float(random.max()), 4),
             "expert_return": round(float(expert.sum()) / max(int(t.episode_end.sum()), 1), 4),
             "time_limit": spec(task).horizon}
 
@@ -161,11 +167,18 @@ def summary(out: Path) -> list[dict]:
         mean = lambda xs: round(sum(xs) / len(xs), 3) if xs else None  # noqa: E731
         rewards = [run_folder(out, name, task, demos, r["seed"]) / "reward" for r in rs]
         profiles = [reward_profile(d, task, demos) for d in rewards if d.is_dir()]
+        # a discriminator's cost reading too (what the metric serves it in on MiniGrid)
+        costs = [reward_profile(d, task, demos, reading=COST) for d in rewards
+                 if d.is_dir() and COST in readings_of(d)[1]]
         table.append({"name": name, "algo": rs[0]["algo"], "task": task, "demos": demos, "overrides": rs[0]["overrides"],
                       "transfer_protocol": protocol,
                       "reward_profile": {k: mean([p[k] for p in profiles if p[k] is not None])
-                                         for k in ("expert_step", "expert_final_step", "random_step", "expert_return")}
+                                         for k in ("expert_step", "expert_final_step", "random_step", "random_best_step",
+                                                   "expert_return")}
                       if profiles else None,
+                      "cost_profile": {k: mean([p[k] for p in costs if p[k] is not None])
+                                       for k in ("expert_step", "random_step", "random_best_step", "expert_return")}
+                      if costs else None,
                       "seeds": [r["seed"] for r in rs], "default_reading": rs[0]["default_reading"],
                       "success": mean([r["success"] for r in rs]),
                       "transfer": {k: mean([r["transfer"][k] for r in rs if k in r["transfer"]]) for k in readings},

@@ -103,7 +103,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                             out=out / folder)
             f2 = again["final"]
             name = f"as trained, {again['reading']}" if as_trained else f"its default reading, {again['reading']}"
-            print(f"fresh SB3 PPO trained only on the learned reward ({name}), {again['frames']:,} frames: "
+            scaled = ", normalised for the agent" if again["normalize_reward"] else ""
+            print(f"fresh SB3 PPO trained only on the learned reward ({name}{scaled}), {again['frames']:,} frames: "
                   f"success {f2['success_rate']:.3f} [{f2['ci_low']:.3f}, {f2['ci_high']:.3f}] under the task's predicate")
     return 0
 
