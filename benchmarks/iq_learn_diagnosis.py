@@ -3,13 +3,15 @@
 For each (demonstrations, seed): one IQ-Learn run (``training.train``, into
 ``benchmarks/results/iq_learn_diagnosis/runs/<name>/``: its record and reward) and then a
 fresh SB3 PPO with the paper's MiniGrid settings trained on that reward alone
-(``retrain.retrain``), both judged on the same 100 held-out episodes. If PPO solves the task
+(``retrain.retrain``), once on the raw reward and once on the reward normalised for it (the
+transfer metric's protocol 2), all judged on the same 100 held-out episodes. If PPO solves the task
 from IQ-Learn's reward where IQ-Learn's own soft-greedy policy does not, the reward is fine
 and the policy read from Q is the bottleneck.
 
     python benchmarks/iq_learn_diagnosis.py                                     # DoorKey-6x6, seeds 100-101
     python benchmarks/iq_learn_diagnosis.py --demos 10 --seeds 100 --set alpha=0.1 --name alpha0.1
     python benchmarks/iq_learn_diagnosis.py --summary                           # the table of every run so far
+    python benchmarks/iq_learn_diagnosis.py --backfill --jobs 2                 # the normalised fresh PPO where missing
 
 Seeds 100 and up: the leaderboard never uses them. Each run is its own process (one torch
 thread); ``--jobs 2`` runs two at a time; a run that finished is not run again. Each run's row
@@ -48,6 +50,8 @@ def one(task: str, demos: int, seed: int, frames: int, retrain_frames: int, over
                              eval_every=grid.eval_every(frames), eval_episodes=grid.eval_episodes,
                              final_eval_episodes=100, overrides=overrides)
     folder = OUT / "runs" / f"{name}__{task.split('/')[-1]}__{demos}demos__seed{seed}"
+    if (folder / "row.json").is_file():  # done: only a measurement it lacks is made
+        return backfill(str(folder))
     start = time.perf_counter()
     record = training.train(run, folder, tensorboard=False, resume=True)
     trained = time.perf_counter() - start
@@ -69,6 +73,26 @@ def one(task: str, demos: int, seed: int, frames: int, retrain_frames: int, over
     from pagar_bench.files import write_json_atomic
 
     write_json_atomic(folder / "row.json", row)
+    return backfill(str(folder))
+
+
+def backfill(folder: str) -> dict:
+    """A finished run's row with its fresh PPO on the normalised reward too (the transfer
+    metric's protocol 2: ``retrain``'s MiniGrid default), measured once into
+    ``retrain-normalised/`` if the row lacks it; the row, written back."""
+    import torch
+
+    torch.set_num_threads(1)
+    from pagar_bench.files import write_json_atomic
+    from pagar_bench.retrain import retrain
+
+    folder_ = Path(folder)
+    row = json.loads((folder_ / "row.json").read_text())
+    if row.get("fresh_ppo_normalised_success") is None:
+        fresh = retrain(folder_ / "reward", row["task"], algo="ppo", frames=row["fresh_ppo_frames"], seed=row["seed"],
+                        eval_episodes=100, out=folder_ / "retrain-normalised", normalize_reward=True)
+        row["fresh_ppo_normalised_success"] = fresh["final"]["success_rate"]
+        write_json_atomic(folder_ / "row.json", row)
     return row
 
 
@@ -87,6 +111,8 @@ def summary() -> list[dict]:
                     "final": [r["iq_learn_success"] for r in rs], "best": [max(c) for c in curves],
                     "curve_mean": [round(sum(c) / len(c), 3) for c in curves],
                     "fresh_ppo": [r["fresh_ppo_success"] for r in rs],
+                    # None where a row has no such measurement yet (--backfill)
+                    "fresh_ppo_normalised": [r.get("fresh_ppo_normalised_success") for r in rs],
                     "curve_frames": [f for f, _ in rs[0]["iq_learn_curve"]],
                     "curve": [round(sum(r["iq_learn_curve"][i][1] for r in rs) / len(rs), 3)
                               for i in range(min(len(r["iq_learn_curve"]) for r in rs))]})
@@ -129,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--name", default="default")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--summary", action="store_true", help="tabulate the finished runs and stop")
+    parser.add_argument("--backfill", action="store_true",
+                        help="measure the fresh PPO on the normalised reward for every finished run that lacks it")
     args = parser.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     from pagar_bench.files import write_json_atomic
@@ -144,6 +172,15 @@ def main(argv: list[str] | None = None) -> int:
         write_json_atomic(OUT / "summary.json", {"benchmark": "iq_learn_diagnosis", "rows": table})
         plot(table, OUT / "curves.png")
         print(f"wrote {OUT / 'summary.json'} and {OUT / 'curves.png'}")
+        return 0
+    if args.backfill:
+        todo = [str(p.parent) for p in sorted((OUT / "runs").glob("*/row.json"))
+                if json.loads(p.read_text()).get("fresh_ppo_normalised_success") is None]
+        print(f"{len(todo)} run(s) without the normalised fresh PPO, {args.jobs} at a time", flush=True)
+        with mp.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
+            for row in pool.imap_unordered(backfill, todo):
+                print(f"{row['name']} {row['task']} {row['demos']} demos seed {row['seed']}: fresh PPO raw "
+                      f"{row['fresh_ppo_success']:.2f}, normalised {row['fresh_ppo_normalised_success']:.2f}", flush=True)
         return 0
     from pagar_bench.cli import _parse_overrides
 

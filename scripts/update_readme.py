@@ -346,17 +346,22 @@ def table_iq_learn_diagnosis(page: str) -> str:
         return " / ".join(f"{x:.2f}" for x in xs)
 
     rows = ["| task | demos | setting | seeds | final (100 ep) per seed | final mean | best checkpoint (mean) "
-            "| mean of the curve | fresh PPO on its reward |", "|---|---|---|---|---|---|---|---|---|"]
+            "| mean of the curve | fresh PPO on its reward, raw | normalised |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in t["rows"]:
         setting = _settings(r["overrides"])
+        normalised = r.get("fresh_ppo_normalised") or []
+        shown = " / ".join("-" if x is None else f"{x:.2f}" for x in normalised) if any(
+            x is not None for x in normalised) else "-"
         rows.append(f"| {r['task'].split('/')[-1]} | {r['demos']} | {setting} | {', '.join(map(str, r['seeds']))} | "
                     f"{each(r['final'])} | {mean(r['final'])} | {mean(r['best'])} | {mean(r['curve_mean'])} | "
-                    f"{each(r['fresh_ppo'])} |")
+                    f"{each(r['fresh_ppo'])} | {shown} |")
     curves = link(page, "benchmarks/results/iq_learn_diagnosis/curves.png")
     return ("\n".join(rows) + "\n\nIQ-Learn trained 600k frames (the leaderboard's DoorKey-6x6 budget) on seeds 100 and up, "
             "which the leaderboard never uses; held-out success of its sampled policy, 30 episodes a checkpoint "
             "every 50k frames and 100 at the end; then a fresh SB3 PPO trained 300k frames on the exported reward "
-            f"alone, 100 held-out episodes. The curves: [{curves.rsplit('/', 1)[-1]}]({curves}). Produced by "
+            "alone, 100 held-out episodes, once on the raw reward and once on the reward normalised for it (the "
+            "transfer metric's protocol 2; `--backfill` measures it for the runs made before; -: not yet). "
+            f"The curves: [{curves.rsplit('/', 1)[-1]}]({curves}). Produced by "
             "`python benchmarks/iq_learn_diagnosis.py [--set ...] --name NAME`, tabulated by `--summary`.")
 
 
