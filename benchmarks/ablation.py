@@ -86,7 +86,9 @@ def run_all(todo: list[dict], run: Callable[[dict, argparse.Namespace], dict], a
     """``run(cell, args)`` for each of ``todo``, ``args.jobs`` at once (processes), printing each
     cell's ``label`` and final success as it lands (``benchmarks/authors_factors.py`` too)."""
     def done(cell: dict, record: dict) -> None:
-        print(f"done {label(cell)}: final success {record['final']['success_rate']:.2f}", flush=True)
+        final = record.get("final")
+        print(f"done {label(cell)}: " + (f"final success {final['success_rate']:.2f}" if final else
+                                         f"{record.get('status', 'no final verdict')}"), flush=True)
 
     if args.jobs == 1:
         for cell in todo:

@@ -14,7 +14,9 @@ A finished run is not run again, a killed one resumes from its checkpoint.
 
 The choice per algorithm: the setting with the largest mean area under the held-out success
 curve over every (demonstrations, seed) cell (sample efficiency and final success both count;
-the paper's claim is "a higher return sooner"), ties broken by mean final success. Printed and
+the paper's claim is "a higher return sooner"), ties broken by mean final success; a run that
+diverged counts as a failed one (0 for both). A run whose record was made with other settings
+than the command's (frames, task, overrides) is left out of the table, with a warning. Printed and
 written to ``benchmarks/results/fair_tuning/table.json`` with every setting's final success,
 area, and PAGAR's mean multiplier and regret gradient share (is the regret live?).
 
@@ -25,6 +27,7 @@ area, and PAGAR's mean multiplier and regret gradient share (is the regret live?
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shlex
 import sys
 from pathlib import Path
@@ -71,11 +74,25 @@ def run_config(cell: dict, args: argparse.Namespace):
 
 
 def run_cell(cell: dict, args: argparse.Namespace) -> dict:
+    """Train (or resume) one cell; a run that diverges is recorded as such (its ``run.json``,
+    ``final`` null) and returned, so that the other cells carry on."""
+    from pagar_bench.errors import DivergedError
+    from pagar_bench.files import load_json_limited
     from pagar_bench.training import train
 
-    record = train(run_config(cell, args), cell["path"], resume=True, tensorboard=False)
+    try:
+        record = train(run_config(cell, args), cell["path"], resume=True, tensorboard=False)
+    except DivergedError:
+        return load_json_limited(cell["path"] / "run.json")
     record.pop("_learner", None)  # the live learner of a run just trained: not needed, not picklable
     return record
+
+
+def scores(record: dict) -> tuple[float, float]:
+    """(final success, area under the held-out curve) of a run; a diverged run failed: 0 and 0."""
+    if record.get("status") == "diverged" or record.get("final") is None:
+        return 0.0, 0.0
+    return record["final"]["success_rate"], float(np.mean([p["success_rate"] for p in record["curve"]]))
 
 
 def _mean(xs: list[float]) -> float | None:
@@ -90,13 +107,13 @@ def table(args: argparse.Namespace, landed: dict[tuple[str, str], list[dict]], a
     for algo, settings in SETTINGS.items():
         for name, overrides in settings:
             recs = landed.get((algo, name), [])
-            finals = [r["final"]["success_rate"] for r in recs]
-            areas = [float(np.mean([p["success_rate"] for p in r["curve"]])) for r in recs if r["curve"]]
+            finals, areas = [scores(r)[0] for r in recs], [scores(r)[1] for r in recs]
             lc = [r.get("learner_curve") or {} for r in recs]
             rows.append({"algo": algo, "setting": name, "overrides": overrides, "runs": len(recs),
+                         "diverged": sum(r.get("status") == "diverged" for r in recs),
                          "complete": len(recs) == expected,
-                         "cells": [{"demos": r["demos"], "seed": r["seed"], "final": r["final"]["success_rate"],
-                                    "area": round(a, 4)} for r, a in zip(recs, areas)],
+                         "cells": [{"demos": r["demos"], "seed": r["seed"], "final": f, "area": round(a, 4)}
+                                   for r, f, a in zip(recs, finals, areas)],
                          "final_mean": _mean(finals), "area_mean": _mean(areas),
                          "multiplier_mean": _mean([v for c in lc for v in c.get("multiplier", [])]),
                          "regret_grad_share_mean": _mean([v for c in lc for v in c.get("regret_grad_share", [])])})
@@ -155,7 +172,12 @@ def main(argv: list[str] | None = None) -> int:
     for cell in todo:
         path = cell["path"] / "run.json"
         if path.is_file():
-            landed.setdefault((cell["algo"], cell["setting"]), []).append(load_json_limited(path))
+            record = load_json_limited(path)
+            made, wanted = record.get("run", {}), dataclasses.asdict(run_config(cell, args))
+            if any(made.get(k) != wanted[k] for k in ("task", "frames", "demos", "seed", "overrides")):
+                print(f"left out {path}: made with other settings than this command's", file=sys.stderr)
+                continue
+            landed.setdefault((cell["algo"], cell["setting"]), []).append(record)
     result = table(args, landed, argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
     write_json_atomic(RESULTS / "table.json", result)

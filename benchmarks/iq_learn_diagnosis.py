@@ -51,6 +51,10 @@ def one(task: str, demos: int, seed: int, frames: int, retrain_frames: int, over
                              final_eval_episodes=100, overrides=overrides)
     folder = OUT / "runs" / f"{name}__{task.split('/')[-1]}__{demos}demos__seed{seed}"
     if (folder / "row.json").is_file():  # done: only a measurement it lacks is made
+        row = json.loads((folder / "row.json").read_text())
+        if (row["overrides"], row["frames"] >= frames, row["fresh_ppo_frames"] >= retrain_frames) != (overrides, True, True):
+            raise SystemExit(f"{folder} holds a run of other settings (overrides {row['overrides']}, {row['frames']} "
+                             f"frames, a fresh PPO of {row['fresh_ppo_frames']}): give it another --name")
         return backfill(str(folder))
     start = time.perf_counter()
     record = training.train(run, folder, tensorboard=False, resume=True)

@@ -19,7 +19,9 @@ settings: ``docs/algorithms/gail.md`` ("Remedies for transfer") and ``docs/algor
 Defaults: PAGAR/DoorKey-6x6-v0, 10 demonstrations, seeds 100-104 (the leaderboard never uses
 them). Each run is its own process (one torch thread), ``--jobs`` at a time. Resumable: a run
 whose folder holds ``row.json`` is done and not run again; a killed run continues from its
-checkpoint, and each reading's measurement is kept as it lands (``transfer_<reading>.json``).
+checkpoint, and each reading's measurement is kept as it lands (``transfer-v<N>_<reading>.json``
+under the transfer protocol N, ``transfer_<reading>.json`` for protocol 1's; a row of an older
+protocol is kept as ``row-v<N>.json`` when its readings are measured again).
 ``--summary`` tabulates every row under ``<out>/runs/`` by variant (means over seeds), with what
 each saved reward pays a step on the expert's demonstrations and on a random policy's steps
 (:func:`reward_profile`), and writes ``<out>/summary.json``.
@@ -83,10 +85,15 @@ def one(job: dict) -> dict:
     from pagar_bench.records import TRANSFER_PROTOCOL
 
     folder = Path(job["folder"])
+    old_row = None
     if (folder / "row.json").is_file():
-        row = json.loads((folder / "row.json").read_text())
-        if row.get("transfer_protocol", FIRST_PROTOCOL) == TRANSFER_PROTOCOL:
-            return row  # a row of an older protocol: its run stands, its readings are measured again
+        old_row = json.loads((folder / "row.json").read_text())
+        if old_row.get("transfer_protocol", FIRST_PROTOCOL) == TRANSFER_PROTOCOL:
+            return old_row
+        # a row of an older protocol: kept beside as row-v<N>.json; its run stands (resumed: done),
+        # its readings are measured again under this protocol
+        old_version = old_row.get("transfer_protocol", FIRST_PROTOCOL).rsplit("/", 1)[-1]
+        write_json_atomic(folder / f"row-v{old_version}.json", old_row)
     grid = suite("minigrid")
     task = job["task"]
     frames = job["frames"] or grid.tasks[task]
@@ -117,7 +124,8 @@ def one(job: dict) -> dict:
            "default_reading": default, "transfer_protocol": TRANSFER_PROTOCOL,
            "transfer": {r: e["success_rate"] for r, e in entries.items()},
            "transfer_frames": {r: e["frames"] for r, e in entries.items()},
-           "train_s": round(trained, 1), "transfer_s": round(sum(e["wall_time_s"] for e in entries.values()), 1),
+           # a run trained before (an older protocol's row): its training time, not the resume's
+           "train_s": old_row["train_s"] if old_row else round(trained, 1), "transfer_s": round(sum(e["wall_time_s"] for e in entries.values()), 1),
            "git_commit": record.get("git_commit"), "git_dirty": record.get("git_dirty")}
     write_json_atomic(folder / "row.json", row)
     return row

@@ -248,6 +248,10 @@ def _check_transfer(entries: list[dict[str, Any]], bad: Any) -> None:
             raise bad(f"{where}.successes", "successes / episodes is not the success rate")
         if not entry.get("ci_low", 0.0) <= entry["success_rate"] <= entry.get("ci_high", 1.0):
             raise bad(where, "the success rate lies outside its interval")
+        if entry["protocol"] == "pagar-bench-transfer/2" and entry.get("normalize_reward") is not (
+                spec(task).family == "minigrid"):
+            raise bad(f"{where}.normalize_reward", "protocol 2's fresh agent learns from the normalised reward on a "
+                                                   "MiniGrid task and from the raw one elsewhere; the entry must say so")
 
 
 def load_run(path: str | os.PathLike) -> dict[str, Any]:

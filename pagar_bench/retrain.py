@@ -36,9 +36,9 @@ NORMALIZE_GAMMA = 0.99
 def default_normalize_reward(task: TaskSpec) -> bool:
     """Whether a fresh agent sees the reward over the running std of its discounted return by
     default: on MiniGrid, as our learners' PPO does there (``normalize_reward``) and as SB3's
-    zoo trains MiniGrid; elsewhere the raw reward. On MiniGrid a learned cost pays -0.5 to -10
-    a step, and an unnormalised PPO fails on scale alone: a constant cost of -1 a step trains
-    no DoorKey-6x6 agent raw and a perfect one normalised (docs/results.md)."""
+    zoo trains MiniGrid; elsewhere the raw reward. On MiniGrid a learned cost pays from about 0
+    to -10 a step, and an unnormalised PPO fails on scale alone: a constant cost of -1 a step
+    trains no DoorKey-6x6 agent raw and good ones normalised (docs/results.md)."""
     return task.family == "minigrid"
 
 
@@ -87,6 +87,10 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
     task = spec(task)
     if algo not in SB3_ALGOS:
         raise PagarBenchError(f"unknown SB3 algorithm {algo!r}; choose one of {', '.join(SB3_ALGOS)}")
+    if normalize_reward is None:
+        normalize_reward = default_normalize_reward(task)
+    if not isinstance(normalize_reward, bool):
+        raise PagarBenchError(f"normalize_reward must be true, false or None (the task's default), got {normalize_reward!r}")
     if out is not None:
         check_writable(out)  # a read-only or full folder fails now, not after the training
     on_policy = SB3_ALGOS[algo][3]
@@ -101,10 +105,6 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
                                   f"unknown transform {transform!r} for a {reward.kind!r} reward; choose one of "
                                   f"{', '.join(reward.READINGS)}")
         reward.read_as(transform)
-    if normalize_reward is None:
-        normalize_reward = default_normalize_reward(task)
-    if not isinstance(normalize_reward, bool):
-        raise PagarBenchError(f"normalize_reward must be true, false or None (the task's default), got {normalize_reward!r}")
     venv.seed(train_seed(seed, 500))
     wrapped = VecLearnedReward(venv, reward)
     if normalize_reward:

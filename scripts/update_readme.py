@@ -318,11 +318,11 @@ def table_transfer() -> str:
         if {r["reward"] for r in t["rows"]} <= {"env-reward", "constant-cost"}:  # the controls alone
             out.append("\n".join(rows) + f"\n\nThe controls alone: a fresh SB3 PPO trained for {c['frames']:,} frames "
                        f"on {t['task']}, {learns}, with the task's own sparse reward or a constant cost of -1 per "
-                       f"step (seeds {', '.join(map(str, seeds))}, {c['episodes']} held-out episodes each). Produced by "
+                       f"step (seeds {', '.join(map(str, seeds))}; {c['episodes']} held-out episodes each). Produced by "
                        "`python benchmarks/transfer.py` with `--sources constant-cost,env-reward`.")
             continue
         out.append("\n".join(rows) + f"\n\nA fresh SB3 PPO trained for {c['frames']:,} frames on {t['task']} with the "
-                   f"saved reward alone, {learns} ({c['demos']} demos behind each reward{runs}, {c['episodes']} held-out "
+                   f"saved reward alone, {learns} ({c['demos']} demos behind each reward{runs}; {c['episodes']} held-out "
                    "episodes each); controls: the task's own sparse reward and a constant cost of -1 per step. "
                    f"Produced by `python benchmarks/transfer.py` from {source}.")
     return "\n\n".join(out)

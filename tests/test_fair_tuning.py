@@ -54,6 +54,12 @@ def test_the_choice_is_the_largest_mean_area_then_final_and_only_once_complete()
     landed[("gail", "reward_steps-1")] = [rec(1.0, [0.2, 1.0])]
     result = module.table(args, landed, [])
     assert result["chosen"]["gail"]["setting"] == "defaults"  # the first of a tie in area and final
+    # a run that diverged failed: 0 final and 0 area, and the row says it diverged
+    landed[("gail", "defaults")] = [{**rec(1.0, [0.2, 1.0]), "status": "diverged", "final": None}]
+    result = module.table(args, landed, [])
+    row = next(r for r in result["rows"] if (r["algo"], r["setting"]) == ("gail", "defaults"))
+    assert (row["final_mean"], row["area_mean"], row["diverged"]) == (0.0, 0.0, 1)
+    assert result["chosen"]["gail"]["setting"] == "reward_steps-1"  # area 0.6 as reward_lr-3e-4, final 1.0 over 0.8
 
 
 @pytest.mark.slow
@@ -83,9 +89,13 @@ def test_the_runner_runs_each_cell_once_and_tabulates_what_landed(tmp_path, monk
     table = json.loads((tmp_path / "table.json").read_text())
     assert set(table["chosen"]) == {"pagar-gail", "gail"} and all(r["complete"] for r in table["rows"])
     assert "<- chosen" in capsys.readouterr().out
-    import pagar_bench.training
-
-    monkeypatch.setattr(pagar_bench.training, "learner_class",
-                        lambda algo: (_ for _ in ()).throw(AssertionError("a finished run was trained again")))
-    assert module.main(argv + ["--table-only"]) == 0
+    # run again: every run is finished, none is trained again (its record unchanged, byte for byte and in time)
+    made = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in tmp_path.rglob("run.json")}
+    assert module.main(argv) == 0
+    assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in tmp_path.rglob("run.json")} == made
     assert json.loads((tmp_path / "table.json").read_text()) == table
+    # a table asked for with other settings leaves those runs out rather than mislabel them
+    capsys.readouterr()
+    assert module.main(["--seeds", "100", "--demos", "1", "--frames", "256", "--table-only"]) == 0
+    assert "made with other settings" in capsys.readouterr().err
+    assert all(r["runs"] == 0 for r in json.loads((tmp_path / "table.json").read_text())["rows"])

@@ -77,7 +77,7 @@ def test_readme_python_blocks_run_as_written(tmp_path, monkeypatch):
     """The README's three examples: a task and its acceptance check; PAGAR trained and its
     reward saved; a fresh SB3 PPO trained on that reward through ``VecLearnedReward``."""
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecEnv
+    from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
     from pagar_bench.reward import LearnedReward
     from pagar_bench.wrappers import VecLearnedReward
@@ -110,8 +110,11 @@ def test_readme_python_blocks_run_as_written(tmp_path, monkeypatch):
     reward, venv, agent = ns["reward"], ns["venv"], ns["agent"]
     assert isinstance(reward, LearnedReward) and reward.transform == "log(1-D)"
     assert reward.task == "PAGAR/DoorKey-5x5-v0" and reward.algorithm == learner.algo
-    assert isinstance(venv, VecLearnedReward) and isinstance(venv.venv, VecEnv) and venv.num_envs == 16
+    # the agent learns from the learned reward normalised (VecNormalize over VecLearnedReward)
+    assert isinstance(venv, VecNormalize) and venv.norm_reward and not venv.norm_obs
+    assert isinstance(venv.venv, VecLearnedReward) and isinstance(venv.venv.venv, VecEnv) and venv.num_envs == 16
     assert isinstance(agent, PPO) and agent.get_env() is not None and agent.num_timesteps > 0
+    venv = venv.venv
     venv.reset()
     _, r, _, infos = venv.step(np.zeros(venv.num_envs, dtype=np.int64))
     assert np.isfinite(r).all() and (r <= 0).all()  # a cost: log(1-D) <= 0

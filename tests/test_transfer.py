@@ -98,6 +98,15 @@ def test_the_fresh_agent_learns_from_the_normalised_reward_on_minigrid_unless_to
         retrain_module.retrain(reward, TASK, frames=64, eval_episodes=1, normalize_reward="yes")
 
 
+def test_a_protocol_2_entry_must_say_its_agent_learned_from_the_normalised_reward_on_minigrid():
+    record = make_record(TASK, "gail")
+    for wrong in ({"normalize_reward": False}, {}):
+        entry = with_transfer(record, 1.0)["transfer"][0]
+        entry = {**{k: v for k, v in entry.items() if k != "normalize_reward"}, **wrong}
+        with pytest.raises(InvalidRunError, match="normalize_reward"):
+            validate_run({**record, "transfer": [entry]})
+
+
 def test_an_entry_of_the_first_protocol_stays_in_its_record_and_off_the_boards():
     record = validate_run(with_transfer(make_record(TASK, "gail"), 1.0, protocol="pagar-bench-transfer/1",
                                         normalize_reward=False))
