@@ -112,7 +112,7 @@ def table(args: argparse.Namespace, landed: dict[tuple[str, str], list[dict]], a
             rows.append({"algo": algo, "setting": name, "overrides": overrides, "runs": len(recs),
                          "diverged": sum(r.get("status") == "diverged" for r in recs),
                          "complete": len(recs) == expected,
-                         "cells": [{"demos": r["demos"], "seed": r["seed"], "final": f, "area": round(a, 4)}
+                         "cells": [{"demos": r["run"]["demos"], "seed": r["seed"], "final": f, "area": round(a, 4)}
                                    for r, f, a in zip(recs, finals, areas)],
                          "final_mean": _mean(finals), "area_mean": _mean(areas),
                          "multiplier_mean": _mean([v for c in lc for v in c.get("multiplier", [])]),

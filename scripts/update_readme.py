@@ -45,6 +45,7 @@ PAGES = {
     "leaderboard": "docs/benchmarking.md",
     "iq_learn_diagnosis": "docs/algorithms/iq_learn.md",
     "transfer_remedies": "docs/results.md",
+    "fair_tuning": "docs/algorithms/pagar.md",
 }
 MARKER = re.compile(r"^<!-- table:([\w-]+) -->$", re.M)  # a block opens on a line of its own
 
@@ -394,6 +395,30 @@ def table_transfer_remedies() -> str:
             "docstring, tabulated by `--summary`.")
 
 
+def table_fair_tuning() -> str:
+    """PAGAR-GAIL with a live regret against GAIL, the same number of settings each, on the tuning seeds."""
+    t = _load("fair_tuning/table.json")
+    if not t or not any(r["runs"] for r in t["rows"]):
+        return "_not measured yet: run `python benchmarks/fair_tuning.py --jobs 2`_"
+    fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
+    rows = ["| algorithm | setting | settings | runs | final success per run (demos/seed) | final mean | area mean "
+            "| c (mean) | regret's share of the reward's gradient (mean) | chosen |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in t["rows"]:
+        cells = ", ".join(f"{c['final']:.2f} ({c['demos']}/{c['seed']})" for c in r["cells"]) or "-"
+        chosen = "yes" if t["chosen"].get(r["algo"], {}).get("setting") == r["setting"] else ""
+        diverged = f" ({r['diverged']} diverged)" if r.get("diverged") else ""
+        rows.append(f"| {r['algo']} | {r['setting']} | {_settings(r['overrides'])} | {r['runs']}{diverged} | {cells} | "
+                    f"{fmt(r['final_mean'], '.2f')} | {fmt(r['area_mean'], '.2f')} | {fmt(r['multiplier_mean'], '.3f')} | "
+                    f"{fmt(r['regret_grad_share_mean'], '.3f')} | {chosen} |")
+    pending = [a for a in t["settings_per_algorithm"] if a not in t["chosen"]]
+    return ("\n".join(rows) + f"\n\n{t['task'].split('/')[-1]}, {t['frames']:,} env frames a run (the minigrid board's "
+            f"budget), demonstrations {', '.join(map(str, t['demos']))}, seeds {', '.join(map(str, t['seeds']))} (never "
+            f"the leaderboard's); the rule: {t['rule']}. c and the regret's share are means over every iteration of "
+            "every run (`learner_curve`). "
+            + (f"Not chosen yet (runs missing): {', '.join(pending)}. " if pending else "")
+            + f"Produced by `{t['command']}`.")
+
+
 def table_ablation(name: str) -> str:
     t = _load(f"ablation/{name}.json")
     if not t or not t["rows"]:
@@ -439,6 +464,7 @@ TABLES = {
     "transfer": lambda page: table_transfer(),
     "iq_learn_diagnosis": table_iq_learn_diagnosis,
     "transfer_remedies": lambda page: table_transfer_remedies(),
+    "fair_tuning": lambda page: table_fair_tuning(),
     "ablation_pagar": lambda page: table_ablation("pagar-gail-doorkey6-1demo"),
     "ablation_pagar_vail": lambda page: table_ablation("pagar-vail-doorkey6-1demo"),
 }

@@ -39,8 +39,8 @@ def test_the_choice_is_the_largest_mean_area_then_final_and_only_once_complete()
     args = argparse.Namespace(task=module.TASK, frames=1000, demos=[1], seeds=[100])
 
     def rec(final, curve):
-        return {"final": {"success_rate": final}, "curve": [{"success_rate": c} for c in curve], "demos": 1,
-                "seed": 100, "learner_curve": {"multiplier": [0.5, 1.0], "regret_grad_share": [0.2, 0.4]}}
+        return {"final": {"success_rate": final}, "curve": [{"success_rate": c} for c in curve],
+                "demos": {"episodes": 1}, "run": {"demos": 1, "seed": 100}, "seed": 100, "learner_curve": {"multiplier": [0.5, 1.0], "regret_grad_share": [0.2, 0.4]}}
 
     landed = {("pagar-gail", "defaults"): [rec(1.0, [0.0, 1.0])], ("pagar-gail", "live-c1"): [rec(0.5, [0.5, 0.7])],
               ("pagar-gail", "live-c10"): [rec(0.9, [0.4, 0.8])],
@@ -50,6 +50,7 @@ def test_the_choice_is_the_largest_mean_area_then_final_and_only_once_complete()
     assert result["chosen"]["pagar-gail"]["setting"] == "live-c10"
     assert "gail" not in result["chosen"]  # one of its settings has not landed
     row = next(r for r in result["rows"] if r["setting"] == "live-c1")
+    assert row["cells"] == [{"demos": 1, "seed": 100, "final": 0.5, "area": 0.6}]
     assert row["area_mean"] == 0.6 and row["multiplier_mean"] == 0.75 and row["regret_grad_share_mean"] == pytest.approx(0.3)
     landed[("gail", "reward_steps-1")] = [rec(1.0, [0.2, 1.0])]
     result = module.table(args, landed, [])
