@@ -102,7 +102,7 @@ def run_cell(task: str, demos: int, frames: int, episodes: int, cell: dict, arti
     import torch
 
     from pagar_bench.acceptance import evaluate
-    from pagar_bench.retrain import make_sb3_model, retrain
+    from pagar_bench.retrain import make_sb3_model, normalised_rewards, retrain
     from pagar_bench.tasks import spec, train_seed
     from pagar_bench.vec_env import make_task_vec_env
 
@@ -120,11 +120,7 @@ def run_cell(task: str, demos: int, frames: int, episodes: int, cell: dict, arti
         venv = make_task_vec_env([make for _ in range(16)])
         venv.seed(train_seed(seed, 500))  # the stream retrain() uses
         if normalize_reward:  # as retrain() wraps a learned reward
-            from stable_baselines3.common.vec_env import VecNormalize
-
-            from pagar_bench.retrain import NORMALIZE_GAMMA
-
-            venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=NORMALIZE_GAMMA)
+            venv = normalised_rewards(venv)
         model = make_sb3_model("ppo", venv, t, seed)
         model.learn(total_timesteps=frames)
         final = evaluate(model, t, episodes=episodes).to_dict()

@@ -50,6 +50,15 @@ RUN_SCHEMA_ID = "pagar-bench-run/1"  # the schema file's $id (and its "schema" c
 #: ``normalize_reward`` default; the entry's ``normalize_reward`` says); 1 (older entries, kept
 #: in their records and off the boards) from the raw reward everywhere
 TRANSFER_PROTOCOL = "pagar-bench-transfer/2"
+#: the first transfer protocol: the fresh agent learned from the raw reward (records, rows and
+#: files made before an entry named its protocol are this one's)
+FIRST_TRANSFER_PROTOCOL = "pagar-bench-transfer/1"
+
+
+def transfer_normalises(task: str) -> bool:
+    """Whether protocol 2's fresh agent learns from the normalised reward on ``task`` (a
+    registered id): on MiniGrid, as our learners' PPO does there; elsewhere from the raw one."""
+    return spec(task).family == "minigrid"
 SCHEMA_FILE = Path(__file__).resolve().parent / "schemas" / "run.schema.json"
 MAX_RECORD_BYTES = 1 << 20  # a real record is ~5 KB (a 2000-point curve ~400 KB)
 MAX_RECORD_DEPTH = 16
@@ -248,8 +257,8 @@ def _check_transfer(entries: list[dict[str, Any]], bad: Any) -> None:
             raise bad(f"{where}.successes", "successes / episodes is not the success rate")
         if not entry.get("ci_low", 0.0) <= entry["success_rate"] <= entry.get("ci_high", 1.0):
             raise bad(where, "the success rate lies outside its interval")
-        if entry["protocol"] == "pagar-bench-transfer/2" and entry.get("normalize_reward") is not (
-                spec(task).family == "minigrid"):
+        normalised = entry.get("normalize_reward")
+        if entry["protocol"] == "pagar-bench-transfer/2" and normalised is not transfer_normalises(task):
             raise bad(f"{where}.normalize_reward", "protocol 2's fresh agent learns from the normalised reward on a "
                                                    "MiniGrid task and from the raw one elsewhere; the entry must say so")
 

@@ -19,6 +19,7 @@ from pagar_bench.acceptance import evaluate
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.files import check_writable, write_json_atomic
 from pagar_bench.networks import policy_kwargs_for
+from pagar_bench.records import transfer_normalises
 from pagar_bench.reward import TRANSFORMS, LearnedReward
 from pagar_bench.sb3_algos import SB3_ALGOS
 from pagar_bench.tasks import spec, train_seed
@@ -35,11 +36,20 @@ NORMALIZE_GAMMA = 0.99
 
 def default_normalize_reward(task: TaskSpec) -> bool:
     """Whether a fresh agent sees the reward over the running std of its discounted return by
-    default: on MiniGrid, as our learners' PPO does there (``normalize_reward``) and as SB3's
-    zoo trains MiniGrid; elsewhere the raw reward. On MiniGrid a learned cost pays from about 0
-    to -10 a step, and an unnormalised PPO fails on scale alone: a constant cost of -1 a step
-    trains no DoorKey-6x6 agent raw and good ones normalised (docs/results.md)."""
-    return task.family == "minigrid"
+    default (:func:`pagar_bench.records.transfer_normalises`): on MiniGrid, as our learners' PPO
+    does there (``normalize_reward``) and as SB3's zoo trains MiniGrid; elsewhere the raw reward.
+    On MiniGrid a learned cost pays from about 0 to -10 a step, and an unnormalised PPO fails on
+    scale alone: a constant cost of -1 a step trains no DoorKey-6x6 agent raw and good ones
+    normalised (docs/results.md)."""
+    return transfer_normalises(task.id)
+
+
+def normalised_rewards(venv):
+    """``venv`` with its rewards over their discounted return's running std (SB3's
+    ``VecNormalize``, rewards only: the observations pass unchanged)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=NORMALIZE_GAMMA)
 
 
 def make_sb3_model(algo: str, venv, task: TaskSpec, seed: int, **kwargs: Any):
@@ -90,7 +100,8 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
     if normalize_reward is None:
         normalize_reward = default_normalize_reward(task)
     if not isinstance(normalize_reward, bool):
-        raise PagarBenchError(f"normalize_reward must be true, false or None (the task's default), got {normalize_reward!r}")
+        raise PagarBenchError(f"normalize_reward must be true, false or None (the task's default), "
+                              f"got {normalize_reward!r}")
     if out is not None:
         check_writable(out)  # a read-only or full folder fails now, not after the training
     on_policy = SB3_ALGOS[algo][3]
@@ -108,9 +119,7 @@ def retrain(reward_dir: str | os.PathLike, task: str | TaskSpec, algo: str = "pp
     venv.seed(train_seed(seed, 500))
     wrapped = VecLearnedReward(venv, reward)
     if normalize_reward:
-        from stable_baselines3.common.vec_env import VecNormalize
-
-        wrapped = VecNormalize(wrapped, norm_obs=False, norm_reward=True, gamma=NORMALIZE_GAMMA)
+        wrapped = normalised_rewards(wrapped)
     model = make_sb3_model(algo, wrapped, task, seed)
     start = time.time()
     model.learn(total_timesteps=frames, progress_bar=progress)

@@ -368,6 +368,8 @@ def table_iq_learn_diagnosis(page: str) -> str:
 
 def table_transfer_remedies() -> str:
     """The remedies for rewards that do not train a fresh agent, on the tuning seeds."""
+    from pagar_bench.records import FIRST_TRANSFER_PROTOCOL
+
     t = _load("transfer_remedies/summary.json")
     if not t or not t["rows"]:
         return "_not measured yet: run the commands in `benchmarks/transfer_remedies.py`'s docstring, then `--summary`_"
@@ -380,7 +382,7 @@ def table_transfer_remedies() -> str:
         shown = ", ".join(f"`{k}` {r['transfer'][k]:.2f}" for k in order if r["transfer"].get(k) is not None)
         p = r.get("reward_profile") or {}
         step = (lambda k: f"{p[k]:+.2f}" if p.get(k) is not None else "")
-        agent = "normalised" if r.get("transfer_protocol", "pagar-bench-transfer/1") != "pagar-bench-transfer/1" else "raw"
+        agent = "raw" if r.get("transfer_protocol", FIRST_TRANSFER_PROTOCOL) == FIRST_TRANSFER_PROTOCOL else "normalised"
         rows.append(f"| {r['name']} | {setting} | {', '.join(map(str, r['seeds']))} | {r['success']:.2f} | {agent} | "
                     f"{shown} | {step('expert_step')} | {step('random_step')} |")
     first = t["rows"][0]
