@@ -37,6 +37,8 @@ import sys
 import time
 from pathlib import Path
 
+from pagar_bench.records import FIRST_TRANSFER_PROTOCOL, TRANSFER_PROTOCOL
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "transfer_remedies"
 
@@ -52,15 +54,11 @@ def reading_slug(reading: str) -> str:
 
 #: a discriminator reward's cost reading
 COST = "log(1-D)"
-#: the transfer protocol of the rows and entries written before they named theirs
-FIRST_PROTOCOL = "pagar-bench-transfer/1"
-
-
 def entry_path(folder: Path, reading: str, protocol: str) -> Path:
     """A reading's measurement: ``transfer_<reading>.json`` under the first protocol (the
     files made then keep their names), ``transfer-v<N>_<reading>.json`` under protocol N."""
     version = protocol.rsplit("/", 1)[-1]
-    tag = "" if protocol == FIRST_PROTOCOL else f"-v{version}"
+    tag = "" if protocol == FIRST_TRANSFER_PROTOCOL else f"-v{version}"
     return folder / f"transfer{tag}_{reading_slug(reading)}.json"
 
 
@@ -82,17 +80,15 @@ def one(job: dict) -> dict:
     from pagar_bench.files import write_json_atomic
     from pagar_bench.tasks.suites import suite
 
-    from pagar_bench.records import TRANSFER_PROTOCOL
-
     folder = Path(job["folder"])
     old_row = None
     if (folder / "row.json").is_file():
         old_row = json.loads((folder / "row.json").read_text())
-        if old_row.get("transfer_protocol", FIRST_PROTOCOL) == TRANSFER_PROTOCOL:
+        if old_row.get("transfer_protocol", FIRST_TRANSFER_PROTOCOL) == TRANSFER_PROTOCOL:
             return old_row
         # a row of an older protocol: kept beside as row-v<N>.json; its run stands (resumed: done),
         # its readings are measured again under this protocol
-        old_version = old_row.get("transfer_protocol", FIRST_PROTOCOL).rsplit("/", 1)[-1]
+        old_version = old_row.get("transfer_protocol", FIRST_TRANSFER_PROTOCOL).rsplit("/", 1)[-1]
         write_json_atomic(folder / f"row-v{old_version}.json", old_row)
     grid = suite("minigrid")
     task = job["task"]
@@ -125,15 +121,17 @@ def one(job: dict) -> dict:
            "transfer": {r: e["success_rate"] for r, e in entries.items()},
            "transfer_frames": {r: e["frames"] for r, e in entries.items()},
            # a run trained before (an older protocol's row): its training time, not the resume's
-           "train_s": old_row["train_s"] if old_row else round(trained, 1), "transfer_s": round(sum(e["wall_time_s"] for e in entries.values()), 1),
+           "train_s": old_row["train_s"] if old_row else round(trained, 1),
+           "transfer_s": round(sum(e["wall_time_s"] for e in entries.values()), 1),
            "git_commit": record.get("git_commit"), "git_dirty": record.get("git_dirty")}
     write_json_atomic(folder / "row.json", row)
     return row
 
 
-def reward_profile(reward_dir: Path, task: str, demos: int, episodes: int = 8, reading: str | None = None) -> dict:
-    """What the saved reward, in its card's reading (or ``reading``), pays per step: on the
-    expert's demonstrations (``demos`` episodes; and at their final, goal-reaching step) and on
+def reward_profile(reward_dir: Path, task: str, demos: int, episodes: int = 8) -> tuple[dict, dict | None]:
+    """What the saved reward pays per step, in its card's reading and (a discriminator's) read
+    as the cost ``log(1-D)`` (None for a kind without that reading): on the expert's
+    demonstrations (``demos`` episodes; and at their final, goal-reaching step) and on
     ``episodes`` episodes of a uniformly random policy (``demos.record``, seed 0), with the
     random steps' best pay; the expert episodes' mean return under it, and the env's time
     limit. A positive reward on expert-like states with no larger pay at the goal makes staying
@@ -145,21 +143,24 @@ def reward_profile(reward_dir: Path, task: str, demos: int, episodes: int = 8, r
     from pagar_bench.tasks import spec
 
     reward = LearnedReward.load(reward_dir)
-    if reading is not None:
-        reward.read_as(reading)
-
-    def pay(t):  # the reward of a set of transitions
-        return reward.reward(t.observations, t.actions, t.next_observations, t.terminated)
-
     t = demo_sets.load(task, episodes=demos).transitions()
-    expert = pay(t)
-    random = pay(demo_sets.record(task, policy="random", episodes=episodes, seed=0).transitions())
+    r = demo_sets.record(task, policy="random", episodes=episodes, seed=0).transitions()
     ends = t.terminated.astype(bool)
-    return {"reading": reward.reading, "expert_step": round(float(expert.mean()), 4),
-            "expert_final_step": round(float(expert[ends].mean()), 4) if ends.any() else None,
-            "random_step": round(float(random.mean()), 4), "random_best_step": round(float(random.max()), 4),
-            "expert_return": round(float(expert.sum()) / max(int(t.episode_end.sum()), 1), 4),
-            "time_limit": spec(task).horizon}
+
+    def profile() -> dict:  # in the reading the reward is read in now
+        expert = reward.reward(t.observations, t.actions, t.next_observations, t.terminated)
+        random = reward.reward(r.observations, r.actions, r.next_observations, r.terminated)
+        return {"reading": reward.reading, "expert_step": round(float(expert.mean()), 4),
+                "expert_final_step": round(float(expert[ends].mean()), 4) if ends.any() else None,
+                "random_step": round(float(random.mean()), 4), "random_best_step": round(float(random.max()), 4),
+                "expert_return": round(float(expert.sum()) / max(int(t.episode_end.sum()), 1), 4),
+                "time_limit": spec(task).horizon}
+
+    card = profile()
+    if COST not in reward.READINGS:
+        return card, None
+    reward.read_as(COST)
+    return card, profile()
 
 
 def summary(out: Path) -> list[dict]:
@@ -167,26 +168,29 @@ def summary(out: Path) -> list[dict]:
     rows = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*/row.json"))]
     groups: dict[tuple, list[dict]] = {}
     for r in rows:  # rows of two transfer protocols never share a line
-        groups.setdefault((r["name"], r["task"], r["demos"], r.get("transfer_protocol", FIRST_PROTOCOL)), []).append(r)
+        protocol = r.get("transfer_protocol", FIRST_TRANSFER_PROTOCOL)
+        groups.setdefault((r["name"], r["task"], r["demos"], protocol), []).append(r)
     table = []
     for (name, task, demos, protocol), rs in sorted(groups.items()):
         # the card's reading first (a row's JSON keeps its keys sorted)
         readings = list(dict.fromkeys([rs[0]["default_reading"], *(k for r in rs for k in sorted(r["transfer"]))]))
         mean = lambda xs: round(sum(xs) / len(xs), 3) if xs else None  # noqa: E731
         rewards = [run_folder(out, name, task, demos, r["seed"]) / "reward" for r in rs]
+        # each reward in its card's reading, and a discriminator's read as the cost too (what the
+        # metric serves it in on MiniGrid)
         profiles = [reward_profile(d, task, demos) for d in rewards if d.is_dir()]
-        # a discriminator's cost reading too (what the metric serves it in on MiniGrid)
-        costs = [reward_profile(d, task, demos, reading=COST) for d in rewards
-                 if d.is_dir() and COST in readings_of(d)[1]]
+
+        def averaged(which: list[dict | None], keys: tuple[str, ...]) -> dict | None:
+            found = [p for p in which if p is not None]
+            return {k: mean([p[k] for p in found if p[k] is not None]) for k in keys} if found else None
+
         table.append({"name": name, "algo": rs[0]["algo"], "task": task, "demos": demos, "overrides": rs[0]["overrides"],
                       "transfer_protocol": protocol,
-                      "reward_profile": {k: mean([p[k] for p in profiles if p[k] is not None])
-                                         for k in ("expert_step", "expert_final_step", "random_step", "random_best_step",
-                                                   "expert_return")}
-                      if profiles else None,
-                      "cost_profile": {k: mean([p[k] for p in costs if p[k] is not None])
-                                       for k in ("expert_step", "random_step", "random_best_step", "expert_return")}
-                      if costs else None,
+                      "reward_profile": averaged([card for card, _ in profiles], ("expert_step", "expert_final_step",
+                                                                                "random_step", "random_best_step",
+                                                                                "expert_return")),
+                      "cost_profile": averaged([cost for _, cost in profiles], ("expert_step", "random_step",
+                                                                              "random_best_step", "expert_return")),
                       "seeds": [r["seed"] for r in rs], "default_reading": rs[0]["default_reading"],
                       "success": mean([r["success"] for r in rs]),
                       "transfer": {k: mean([r["transfer"][k] for r in rs if k in r["transfer"]]) for k in readings},
