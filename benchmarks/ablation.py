@@ -81,6 +81,23 @@ def run_cell(cell: dict, args: argparse.Namespace) -> dict:
     return record
 
 
+def parse_grid(p: argparse.ArgumentParser, argv: list[str], suite: str) -> argparse.Namespace:
+    """``argv`` parsed by a grid runner's parser ``p`` (``--task``, ``--demos``, ``--seeds``,
+    ``--frames``; ``benchmarks/authors_factors.py`` and ``fair_tuning.py``): the demonstration
+    counts and seeds as lists, the frames by default ``suite``'s budget for the task (a usage
+    error where it has none)."""
+    from pagar_bench.protocol import parse_int_list
+    from pagar_bench.tasks.suites import SUITES
+
+    args = p.parse_args(argv)
+    args.demos = parse_int_list(args.demos, "--demos")
+    args.seeds = parse_int_list(args.seeds, "--seeds")
+    args.frames = args.frames or SUITES[suite].tasks.get(args.task)
+    if not args.frames:
+        p.error(f"--frames: the {suite} suite has no budget for {args.task}")
+    return args
+
+
 def run_all(todo: list[dict], run: Callable[[dict, argparse.Namespace], dict], args: argparse.Namespace,
             label: Callable[[dict], str]) -> None:
     """``run(cell, args)`` for each of ``todo``, ``args.jobs`` at once (processes), printing each

@@ -119,8 +119,9 @@ def print_table(result: dict) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     from pagar_bench.files import load_json_limited, write_json_atomic
-    from pagar_bench.protocol import parse_int_list
-    from pagar_bench.tasks.suites import SUITES
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from ablation import parse_grid, run_all  # the grid runners' parts: one process a run, args.jobs at once
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--task", default=TASK, help=f"task id (default {TASK})")
@@ -132,18 +133,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=1, help="runs at once (one torch thread each)")
     p.add_argument("--table-only", action="store_true", help="tabulate the runs that landed, run nothing")
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = p.parse_args(argv)
-    args.demos = parse_int_list(args.demos, "--demos")
-    args.seeds = parse_int_list(args.seeds, "--seeds")
-    args.frames = args.frames or SUITES[SUITE].tasks.get(args.task)
-    if not args.frames:
-        p.error(f"--frames: the {SUITE} suite has no budget for {args.task}")
+    args = parse_grid(p, argv, SUITE)
     todo = cells(args)
     unique = list({str(c["path"]): c for c in todo}.values())  # runs shared by variants, once
     if not args.table_only:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from ablation import run_all  # the same runner: one process a run, args.jobs at once
-
         run_all(unique, run_cell, args,
                 lambda cell: f"{cell['demos']} demos {cell['variant']} {cell['algo']} seed {cell['seed']}")
     records: dict[tuple[int, str], dict] = {}  # (demos, variant) -> the settings switched, the runs that landed

@@ -2,11 +2,11 @@
 
 Under our defaults PAGAR-GAIL's multiplier sits at its ceiling c_max = 0.1 and the regret
 moves the reward little (its share of the reward's gradient, logged in every run's
-``learner_curve``, stays under a few percent on DoorKey-6x6): PAGAR is then close to GAIL by
+``learner_curve``, is about 7% on average on DoorKey-6x6): PAGAR is then close to GAIL by
 construction. This benchmark gives PAGAR-GAIL settings whose regret shapes the reward (a
 wider ceiling on c held there by a delta above chance, the regret read on the unclamped
-rewards, the authors' two further pair terms) and gives GAIL as many settings of its own (the discriminator's learning rate and
-steps), then runs every setting of both on the same seeds (default 100-101), task
+rewards, the authors' two further pair terms) and gives GAIL as many settings of its own
+(the discriminator's learning rate and steps), then runs every setting of both on the same seeds (default 100-101), task
 (DoorKey-6x6) and demonstration counts (1 and 10), each run one of the leaderboard's pipeline
 (:func:`pagar_bench.training.train`, the ``minigrid`` suite's budget and evaluation schedule,
 ``train_curve`` on) in ``benchmarks/results/fair_tuning/<demos>demos/<algo>/<setting>__seed<k>/``.
@@ -144,8 +144,9 @@ def print_table(result: dict) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     from pagar_bench.files import load_json_limited, write_json_atomic
-    from pagar_bench.protocol import parse_int_list
-    from pagar_bench.tasks.suites import SUITES
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from ablation import parse_grid, run_all  # the grid runners' parts: one process a run, args.jobs at once
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--task", default=TASK, help=f"task id (default {TASK})")
@@ -155,17 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=1, help="runs at once (one torch thread each)")
     p.add_argument("--table-only", action="store_true", help="tabulate the runs that landed, run nothing")
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = p.parse_args(argv)
-    args.demos = parse_int_list(args.demos, "--demos")
-    args.seeds = parse_int_list(args.seeds, "--seeds")
-    args.frames = args.frames or SUITES[SUITE].tasks.get(args.task)
-    if not args.frames:
-        p.error(f"--frames: the {SUITE} suite has no budget for {args.task}")
+    args = parse_grid(p, argv, SUITE)
     todo = cells(args)
     if not args.table_only:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from ablation import run_all  # one process a run, args.jobs at once
-
         run_all(todo, run_cell, args,
                 lambda cell: f"{cell['algo']} {cell['setting']} {cell['demos']} demos seed {cell['seed']}")
     landed: dict[tuple[str, str], list[dict]] = {}

@@ -23,7 +23,7 @@ from pagar_bench.algorithms.protocols import FACTORS, PROTOCOLS, authors, protoc
 from pagar_bench.algorithms.rollout import Rollout, evaluate_policy, make_vec_env
 from pagar_bench.errors import PagarBenchError
 from pagar_bench.tasks import spec
-from tiny import tiny
+from tiny import shrink_runs, tiny
 
 TASK = "PAGAR/DoorKey-5x5-v0"
 DOORKEY6, CROSSING, FOURROOMS = "PAGAR/DoorKey-6x6-v0", "PAGAR/SimpleCrossingS9N1-v0", "PAGAR/FourRooms-v0"
@@ -796,14 +796,7 @@ def test_the_factor_runner_runs_each_variant_once_and_tabulates_what_landed(tmp_
     module = load_script("benchmarks/authors_factors.py")
     monkeypatch.setattr(module, "RESULTS", tmp_path)
     monkeypatch.setattr(protocols, "FACTORS", {"delta": FACTORS["delta"], "normalisation": FACTORS["normalisation"]})
-    real = module.run_config
-
-    def tiny_run(cell, args):
-        run = real(cell, args)
-        return dataclasses.replace(run, overrides={**run.overrides, **tiny(cell["algo"])}, eval_episodes=1,
-                                   final_eval_episodes=1)
-
-    monkeypatch.setattr(module, "run_config", tiny_run)
+    shrink_runs(module, monkeypatch)
     argv = ["--seeds", "100", "--demos", "1", "--frames", "128", "--reps", "50"]
     assert module.main(argv) == 0
     runs = sorted(p.parent.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("run.json"))

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import pytest
 
-from tiny import tiny
+from tiny import shrink_runs
 
 
 def test_every_algorithm_gets_the_same_number_of_settings_the_defaults_among_them():
@@ -71,14 +70,7 @@ def test_the_runner_runs_each_cell_once_and_tabulates_what_landed(tmp_path, monk
     monkeypatch.setattr(module, "RESULTS", tmp_path)
     monkeypatch.setattr(module, "SETTINGS", {"pagar-gail": (("defaults", {}), ("live-c1", {**module.LIVE, "c_max": 1.0})),
                                              "gail": (("defaults", {}), ("reward_steps-1", {"reward_steps": 1}))})
-    real = module.run_config
-
-    def tiny_run(cell, args):
-        run = real(cell, args)
-        return dataclasses.replace(run, overrides={**run.overrides, **tiny(cell["algo"])}, eval_episodes=1,
-                                   final_eval_episodes=1)
-
-    monkeypatch.setattr(module, "run_config", tiny_run)
+    shrink_runs(module, monkeypatch)
     argv = ["--seeds", "100", "--demos", "1", "--frames", "128"]
     assert module.main(argv) == 0
     runs = sorted(p.parent.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("run.json"))

@@ -22,3 +22,19 @@ TINY_BY_ALGO: dict[str, dict[str, Any]] = {
 def tiny(algo: str, **more: Any) -> dict[str, Any]:
     """``algo``'s tiny settings, with ``more`` on top (a fresh dict each call)."""
     return {**TINY_BY_ALGO[algo], **more}
+
+
+def shrink_runs(module: Any, monkeypatch: Any) -> None:
+    """Make a benchmark script's ``run_config(cell, args)`` (``benchmarks/authors_factors.py``,
+    ``fair_tuning.py``) give tiny runs: the cell's algorithm's tiny settings over its overrides,
+    one held-out episode per verdict."""
+    import dataclasses
+
+    real = module.run_config
+
+    def tiny_run(cell: dict, args: Any) -> Any:
+        run = real(cell, args)
+        return dataclasses.replace(run, overrides={**run.overrides, **tiny(cell["algo"])}, eval_episodes=1,
+                                   final_eval_episodes=1)
+
+    monkeypatch.setattr(module, "run_config", tiny_run)
